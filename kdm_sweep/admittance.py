@@ -1,0 +1,65 @@
+"""Output admittances of the controlled robot (SPEC §3), evaluated at complex ``s``.
+
+All are pure functions of one point; ``tau_d = 0`` and ``v_r = 0``.
+
+- ``Y_r(s) = (M s + B)^-1``                                  (11)
+- ``C(s) = Kp + Ki / s``                                     (17), (19)
+- ``Y_tau(s) = Y_r(s) (I + C(s))``                           (20), joint level
+- ``Y_w(s) = J Y_r(s) [J^T + C(s) J^T S]``                   (32), S = selection or I
+
+Sign convention: ``v = Y(s) (-w_e)``, ``w_e`` the wrench applied by the robot.
+Each admittance also has its closed forms: the finite poles, the residue at the
+PI pole ``s = 0`` (eq. (9)) and the first Markov parameter ``lim s->inf s Y(s)``,
+used by :func:`kdm_sweep.passivity.property1`.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+
+def robot_admittance(s, M, B):
+    """``Y_r(s) = (M s + B)^-1`` (11)."""
+    return jnp.linalg.inv(s * M + B)
+
+
+def pi_compensator(s, Kp, Ki):
+    """``C(s) = Kp + Ki / s`` (17), (19)."""
+    return Kp + Ki / s
+
+
+def joint_torque_admittance(s, M, B, Kp, Ki):
+    """``Y_tau(s) = (M s + B)^-1 (I + Kp + Ki / s)`` (20), n x n."""
+    n = M.shape[0]
+    return jnp.linalg.solve(s * M + B, jnp.eye(n) + pi_compensator(s, Kp, Ki))
+
+
+def force_admittance(s, J, M, B, Kp, Ki, S):
+    """``Y_w(s) = J (M s + B)^-1 [J^T + (Kp + Ki/s) J^T S]`` (32), 6 x 6."""
+    rhs = J.T + pi_compensator(s, Kp, Ki) @ (J.T @ S)
+    return J @ jnp.linalg.solve(s * M + B, rhs)
+
+
+def finite_poles(M, B):
+    """Poles other than ``s = 0``: roots of ``det(M s + B) = 0``, i.e. ``eig(-M^-1 B)``."""
+    return jnp.linalg.eigvals(-jnp.linalg.solve(M, B))
+
+
+def joint_torque_residue0(B, Ki):
+    """Residue of ``Y_tau`` at ``s = 0``: ``K0 = B^-1 Ki`` (proof of Prop. 2)."""
+    return jnp.linalg.solve(B, Ki)
+
+
+def force_residue0(J, B, Ki, S):
+    """Residue of ``Y_w`` at ``s = 0``: ``K0 = J B^-1 Ki J^T S`` (SPEC §4)."""
+    return J @ jnp.linalg.solve(B, Ki @ (J.T @ S))
+
+
+def joint_torque_markov(M, Kp):
+    """``lim_{s->inf} s Y_tau(s) = M^-1 (I + Kp)``; ``Y_tau`` is strictly proper."""
+    return jnp.linalg.solve(M, jnp.eye(M.shape[0]) + Kp)
+
+
+def force_markov(J, M, Kp, S):
+    """``lim_{s->inf} s Y_w(s) = J M^-1 (J^T + Kp J^T S)``; ``Y_w`` is strictly proper."""
+    return J @ jnp.linalg.solve(M, J.T + Kp @ (J.T @ S))

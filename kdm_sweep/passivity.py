@@ -1,0 +1,83 @@
+"""Passivity (Property 1 of the paper, SPEC §4).
+
+- ``H(ω) = Y(jω) + Y(jω)^H``
+- ``ν(ω) = λ_min(H) / max|λ(H)|`` in [-1, 1], 0 where ``H = 0`` (scale free: for
+  S ≠ I the residue term makes ``λ_min(H) ~ -c/ω`` as ω -> 0).
+- ``passivity_index = min_ω ν(ω)`` over the grid.
+- :func:`property1`: (1) poles ``Re <= 0``; (2) imaginary-axis poles simple with
+  Hermitian PSD residues: in closed form at the PI pole ``s = 0`` (eq. (9)); every
+  admittance here is strictly proper, so there is no pole at infinity (eq. (10)
+  gives ``K_inf = 0``) and (3) at ω -> ∞ reduces, exactly, to the first Markov
+  parameter ``lim s Y(s)`` being symmetric PSD (the ``1/ω`` term of ``H``);
+  (3) ``ν >= -tol`` on the grid.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from . import admittance as adm
+
+DEFAULT_TOL = 1e-9
+
+
+def hermitian_part(Y):
+    """``H = Y + Y^H``."""
+    return Y + jnp.conj(jnp.swapaxes(Y, -1, -2))
+
+
+def normalized_min_eig(H):
+    """``ν = λ_min(H) / max|λ(H)|`` (0 where ``H = 0``)."""
+    lam = jnp.linalg.eigvalsh(H)
+    scale = jnp.max(jnp.abs(lam), axis=-1)
+    safe = jnp.where(scale > 0, scale, 1.0)
+    return jnp.where(scale > 0, lam[..., 0] / safe, 0.0)
+
+
+def nu_curve(Y_of_s, omega):
+    """``ν(ω)`` of ``Y_of_s`` on the grid ``omega`` (vectorised over ω)."""
+    Ys = jax.vmap(lambda w: Y_of_s(1j * w))(omega)
+    return normalized_min_eig(hermitian_part(Ys))
+
+
+def hermitian_psd(K, tol=DEFAULT_TOL):
+    """True where ``K`` is Hermitian and PSD, both to ``tol`` relative to ``max|K|``."""
+    scale = jnp.maximum(jnp.max(jnp.abs(K)), jnp.finfo(jnp.float64).tiny)
+    herm = jnp.max(jnp.abs(K - jnp.conj(K.T))) <= tol * scale
+    lam = jnp.linalg.eigvalsh(0.5 * (K + jnp.conj(K.T)))
+    return herm & (lam[0] >= -tol * scale)
+
+
+def property1(poles, residue0, markov, index, tol=DEFAULT_TOL):
+    """Property 1 in full, from closed forms and the grid index (SPEC §4).
+
+    ``poles``: the finite poles other than the PI pole ``s = 0``.
+    """
+    scale = jnp.maximum(1.0, jnp.max(jnp.abs(poles)))
+    poles_ok = jnp.all(jnp.real(poles) < tol * scale)  # none on the axis but s = 0
+    return poles_ok & hermitian_psd(residue0, tol) & hermitian_psd(markov, tol) & (index >= -tol)
+
+
+def grid_index(nu, omega):
+    """``(min ν, ω at the min)``."""
+    k = jnp.argmin(nu)
+    return nu[k], omega[k]
+
+
+def force_passivity(J, M, B, Kp, Ki, S, omega, tol=DEFAULT_TOL):
+    """``(passivity_index, passivity_omega, passive)`` of ``Y_w`` (32)."""
+    nu = nu_curve(lambda s: adm.force_admittance(s, J, M, B, Kp, Ki, S), omega)
+    idx, w = grid_index(nu, omega)
+    ok = property1(adm.finite_poles(M, B), adm.force_residue0(J, B, Ki, S),
+                   adm.force_markov(J, M, Kp, S), idx, tol)
+    return idx, w, ok
+
+
+def joint_torque_passivity(M, B, Kp, Ki, omega, tol=DEFAULT_TOL):
+    """``(passivity_index, passivity_omega, passive)`` of ``Y_tau`` (20)."""
+    nu = nu_curve(lambda s: adm.joint_torque_admittance(s, M, B, Kp, Ki), omega)
+    idx, w = grid_index(nu, omega)
+    ok = property1(adm.finite_poles(M, B), adm.joint_torque_residue0(B, Ki),
+                   adm.joint_torque_markov(M, Kp), idx, tol)
+    return idx, w, ok
