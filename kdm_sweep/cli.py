@@ -1,0 +1,150 @@
+"""``kdm-sweep``: thin command line over the library (SPEC §9).
+
+Exit codes: 0 success, 1 a computation or validation failed, 2 bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+EXIT_OK, EXIT_FAIL, EXIT_INPUT = 0, 1, 2
+
+
+class InputError(Exception):
+    """A user mistake: one line, exit 2."""
+
+
+def _parser():
+    p = argparse.ArgumentParser(prog="kdm-sweep", description="Passivity and stability atlases of force-controlled KDMs.")
+    sub = p.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("run", help="run a sweep file into an HDF5 result file")
+    r.add_argument("sweep")
+    r.add_argument("-o", "--output", required=True)
+    r.add_argument("--force", action="store_true", help="overwrite an existing result")
+    r.add_argument("--quiet", action="store_true", help="no progress bar")
+    i = sub.add_parser("info", help="describe a result file")
+    i.add_argument("result")
+    a = sub.add_parser("atlas", help="render the PDF stability atlas of a result file")
+    a.add_argument("result")
+    a.add_argument("-o", "--output", required=True)
+    v = sub.add_parser("validate", help="check the paper's Propositions against the numbers")
+    v.add_argument("prop", choices=["prop2"])
+    v.add_argument("--json", action="store_true")
+    v.add_argument("--full", action="store_true", help="full size (default: the reduced CI size)")
+    return p
+
+
+def _provenance(cfg):
+    import jax
+
+    from . import __version__
+
+    dev = jax.devices()[0]
+    return {"kdm_sweep_version": __version__, "sweep": cfg.text, "jax_version": jax.__version__,
+            "device": f"{dev.platform}:{getattr(dev, 'device_kind', dev.platform)}"}
+
+
+def cmd_run(args):
+    from .config import load_sweep
+
+    out = Path(args.output)
+    cfg = load_sweep(args.sweep)
+    if out.exists() and not args.force:
+        raise InputError(f"{out}: exists; pass --force to overwrite it")
+    if not out.parent.exists():
+        raise InputError(f"{out.parent}: no such directory")
+    from .store import write_result
+    from .sweep import run_sweep
+
+    t0 = time.perf_counter()
+    res = run_sweep(cfg, progress=False if args.quiet else None)
+    write_result(res, out, _provenance(cfg))
+    print(f"{out}: {_summary(res)}; {time.perf_counter() - t0:.1f} s")
+    return EXIT_OK
+
+
+def _summary(res):
+    import numpy as np
+
+    parts = []
+    v = res.variables
+    if "passive" in v:
+        pv, m = v["passive"].data, v["passive"].mask
+        parts.append(f"{int(np.sum((pv == 1) & ~m))}/{pv.size} passive")
+    if "stability_class" in v:
+        c = v["stability_class"].data
+        parts.append(", ".join(f"{int(np.sum(c == k))} {name}" for k, name in
+                               ((0, "stable"), (1, "marginal"), (2, "unstable"), (-1, "undefined"))))
+    return "; ".join(parts)
+
+
+def cmd_info(args):
+    import numpy as np
+
+    from .store import open_result, read_coord
+
+    with open_result(args.result) as f:
+        print(f"{args.result}: kdm_sweep result, schema {f.attrs['schema_version']}")
+        for k in ("name", "robot", "joints", "controller", "expression_point", "expression_frame",
+                  "kdm_sweep_version", "jax_version", "device", "created"):
+            if k in f.attrs:
+                print(f"  {k:18} {f.attrs[k]}")
+        print("axes:")
+        for name, d in f.items():
+            if d.is_scale:
+                c = read_coord(f, name)
+                unit = d.attrs.get("units", "")
+                if c.dtype == object:
+                    rng = ", ".join(c)
+                else:
+                    rng = f"[{np.min(c):.6g}, {np.max(c):.6g}] {unit}".rstrip()
+                print(f"  {name:18} {len(c):6d}  {rng}")
+        print("quantities:")
+        for name, d in f.items():
+            if not d.is_scale:
+                dims = ", ".join(d.dims[i][0].name.lstrip("/") for i in range(d.ndim))
+                print(f"  {name:18} {str(d.dtype):8} ({dims})")
+    return EXIT_OK
+
+
+def cmd_atlas(args):
+    from .atlas import render_atlas
+    from .store import open_result
+
+    open_result(args.result).close()
+    info = render_atlas(args.result, args.output)
+    print(f"{args.output}: {info['pages']} pages, {Path(args.output).stat().st_size / 1e6:.2f} MB, "
+          f"rendered in {info['seconds']:.1f} s")
+    return EXIT_OK
+
+
+def cmd_validate(args):
+    from . import validate as val
+
+    if args.prop == "prop2":
+        rep = val.validate_prop2(**({"n_inertias": 32, "n_gain": 12} if args.full else {}))
+        print(val.to_json(rep) if args.json else val.format_prop2(rep))
+        return EXIT_OK if rep.ok else EXIT_FAIL
+    raise InputError(f"unknown proposition {args.prop}")  # pragma: no cover - argparse guards
+
+
+def main(argv=None) -> int:
+    args = _parser().parse_args(argv)
+    from .config import ConfigError
+    from .store import ResultFileError
+
+    try:
+        return {"run": cmd_run, "info": cmd_info, "atlas": cmd_atlas, "validate": cmd_validate}[args.cmd](args)
+    except (ConfigError, ResultFileError, InputError) as e:
+        print(f"kdm-sweep: error: {e}", file=sys.stderr)
+        return EXIT_INPUT
+    except KeyboardInterrupt:
+        print("kdm-sweep: interrupted; nothing was written under the output name", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

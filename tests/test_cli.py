@@ -1,0 +1,67 @@
+"""The command line (SPEC §9): exit codes, one-line errors, nothing written on bad input."""
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from kdm_sweep.cli import main
+
+from helpers import small_paper
+
+
+@pytest.fixture(scope="module")
+def sweep_file(tmp_path_factory):
+    p = tmp_path_factory.mktemp("cli") / "s.toml"
+    p.write_text(small_paper(theta1="[0.1, 0.2]", theta2="[0.3]"))
+    return p
+
+
+def test_run_then_info(tmp_path, sweep_file, capsys):
+    out = tmp_path / "r.h5"
+    assert main(["run", str(sweep_file), "-o", str(out), "--quiet"]) == 0
+    assert out.exists()
+    assert main(["info", str(out)]) == 0
+    text = capsys.readouterr().out
+    for word in ("theta1", "selection", "contact", "passivity_index", "stability_class", "kdm_sweep_version"):
+        assert word in text
+    # never overwrite without --force
+    before = out.stat().st_mtime_ns
+    assert main(["run", str(sweep_file), "-o", str(out), "--quiet"]) == 2
+    assert "--force" in capsys.readouterr().err
+    assert out.stat().st_mtime_ns == before
+
+
+@pytest.mark.parametrize("mutate, message", [
+    (lambda t: t.replace("ki = [1.0]", "ki = [1.0, -2.0]"), "axes.ki[1]: must be > 0"),
+    (lambda t: t.replace("[axes]", "[axes\n"), "malformed TOML"),
+    (lambda t: t.replace("schema = 1", "schema = 99"), "schema: version 99 is from the future"),
+])
+def test_bad_input_one_line_exit_2_nothing_written(tmp_path, mutate, message):
+    src = tmp_path / "bad.toml"
+    src.write_text(mutate(small_paper()))
+    out = tmp_path / "o.h5"
+    p = subprocess.run([sys.executable, "-m", "kdm_sweep.cli", "run", str(src), "-o", str(out)],
+                       capture_output=True, text=True)
+    assert p.returncode == 2
+    assert message in p.stderr and "Traceback" not in p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["bad.toml"]
+
+
+def test_info_refuses_non_result(tmp_path, capsys):
+    bad = tmp_path / "x.h5"
+    bad.write_text("hello")
+    assert main(["info", str(bad)]) == 2
+    assert "not an HDF5 file" in capsys.readouterr().err
+    assert main(["info", str(tmp_path / "missing.h5")]) == 2
+
+
+def test_validate_prop2_json(capsys):
+    assert main(["validate", "prop2", "--json"]) == 0
+    rep = json.loads(capsys.readouterr().out)
+    c = rep["confusion"]
+    assert rep["ok"] and rep["cases"] == sum(c.values())
+    assert c["numeric_passive__analytic_passive"] > 0 and c["numeric_not__analytic_not"] > 0
+    assert rep["max_disagreement_distance"] <= rep["band"]

@@ -1,0 +1,117 @@
+"""The sweep engine on the shipped sweeps: the paper's findings (§VII-B, Fig. 1)."""
+
+import numpy as np
+import pytest
+
+import kdm_sweep
+from kdm_sweep.closed_loop import MARGINAL, STABLE, UNDEFINED, UNSTABLE
+from kdm_sweep.config import IDENTITY_LABEL
+
+from helpers import ONE_DOF, PAPER, shrink, small_paper
+
+
+def _run(text):
+    return kdm_sweep.run_sweep(kdm_sweep.parse_sweep(text), progress=False)
+
+
+@pytest.fixture(scope="module")
+def paper():
+    return _run(small_paper())
+
+
+def _classes(res, selection):
+    v = res.variables["stability_class"]
+    sel = list(res.coords["selection"][0]).index(selection)
+    return np.take(v.data, sel, axis=v.dims.index("selection"))  # (..., contact, stiffness)
+
+
+def _check_paper_findings(res):
+    contact = res.coords["contact"][0]
+    d4 = res.coords["d4"][0]
+    assert len(d4) == 1
+    fulcrum = np.isclose(contact, d4[0])
+    assert fulcrum.any()
+    force = _classes(res, "fx,fy,fz")
+    ident = _classes(res, IDENTITY_LABEL)
+    # Exp. 1: the force-only selection with the clamp at the tip P is stable
+    assert np.all(force[..., 0, :] == STABLE)
+    # Exp. 2: the same selection with the clamp at the handle H is unstable
+    assert np.isclose(contact[-1], 0.35)
+    assert np.all(force[..., -1, :] == UNSTABLE)
+    # Exp. 3: the identity is never unstable; stable except where the clamp leaves joints free
+    assert not np.any(ident == UNSTABLE)
+    assert np.all(ident[..., ~fulcrum, :] == STABLE)
+    assert np.all(ident[..., fulcrum, :] == MARGINAL)
+    # Prop. 3: S = I passive (C1 holds, gains satisfy (24)); the force selection is not
+    p = res.variables["passive"]
+    sel = list(res.coords["selection"][0])
+    passive = np.moveaxis(p.data, p.dims.index("selection"), 0)
+    assert np.all(passive[sel.index(IDENTITY_LABEL)] == 1)
+    assert np.all(passive[sel.index("fx,fy,fz")] == 0)
+
+
+def test_paper_findings_reduced(paper):
+    _check_paper_findings(paper)
+
+
+@pytest.mark.slow
+def test_paper_findings_full_shipped_sweep():
+    _check_paper_findings(_run(PAPER))
+
+
+def test_passivity_does_not_depend_on_contact(paper):
+    assert "contact" not in paper.variables["passivity_index"].dims
+    assert paper.variables["assumption1"].dims == ("theta1", "theta2", "d4", "selection")
+    assert paper.variables["prop2_margin"].dims == ("theta1", "theta2", "d4", "kp", "ki", "b")
+
+
+def test_prop2_stored_quantities_agree(paper):
+    v = paper.variables
+    assert np.all(v["prop2_analytic"].data == 1) and np.all(v["prop2_numeric"].data == 1)
+    # (24): b (kp + 1) / ki - sigma_max(M) with b = 50, kp = 0.6, ki = 1
+    np.testing.assert_allclose(v["prop2_margin"].data[..., 0, 0, 0], 80.0 - v["sigma_max_M"].data, rtol=1e-12)
+
+
+def test_chunking_does_not_change_results():
+    text = small_paper(theta1="[-0.3, 0.2, 0.5]", theta2="[0.1, -0.4]", contact="[0.0, 0.2, 0.35]")
+    a = _run(text)
+    b = _run(text.replace("[frequency]", "[run]\nchunk_size = 5\n\n[frequency]"))
+    for name in a.variables:
+        np.testing.assert_allclose(a.variables[name].data, b.variables[name].data, rtol=1e-12, atol=1e-15,
+                                   err_msg=name)
+    np.testing.assert_array_equal(a.variables["stability_class"].data, b.variables["stability_class"].data)
+
+
+def test_one_dof_fx_unstable_exactly_on_the_other_side():
+    res = _run(ONE_DOF)
+    contact = res.coords["contact"][0]
+    fx = _classes(res, "fx")[..., 0, 0, 0, :, 0]  # (theta, contact)
+    assert np.all(fx[:, contact < 0] == UNSTABLE)
+    assert np.all(fx[:, contact > 0] == STABLE)
+    assert np.all(fx[:, contact == 0] == MARGINAL)
+    ident = _classes(res, IDENTITY_LABEL)[..., 0, 0, 0, :, 0]
+    assert np.all(ident[:, contact != 0] == STABLE)
+
+
+def test_singular_configurations_are_masked_not_nan():
+    # n = 4 mc2e at theta2 = pi/2: the instrument axis lies on the theta1 axis (rank J = 3)
+    text = shrink(small_paper(theta1="[0.2]", theta2=f"[0.3, {np.pi / 2!r}]", d4="[0.08]",
+                              contact="[0.0, 0.35]"),
+                  joints='["theta1", "theta2", "theta3", "d4"]', frozen="{}",
+                  components='[["fx", "fy", "fz", "mz"], ["fx", "fy", "fz", "mx", "my", "mz"]]')
+    text = text.replace("b = [50.0]", "b = [50.0]\ntheta3 = [0.0]")
+    res = _run(text)
+    a1 = res.variables["assumption1"].data  # theta1, theta2, theta3, d4, selection
+    assert np.all(a1[0, 1] == 0) and np.all(a1[0, 0] == 1)
+    sc = res.variables["stability_class"].data
+    assert np.all(sc[0, 1] == UNDEFINED) and not np.any(sc[0, 0] == UNDEFINED)
+    for name in ("passivity_index", "passive", "spectral_abscissa"):
+        v = res.variables[name]
+        assert np.all(v.mask[0, 1]) and not np.any(v.mask[0, 0])
+
+
+def test_tip_at_fulcrum_masks_the_force_selection():
+    # d4 = 0: the tip sits on the fulcrum, force rows of J see only d4 (rank RJ = 1)
+    res = _run(small_paper(d4="[0.0]", theta1="[0.1]", theta2="[0.2]"))
+    a1 = res.variables["assumption1"].data[0, 0, 0]
+    assert list(a1) == [0, 1]
