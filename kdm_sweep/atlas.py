@@ -161,21 +161,18 @@ def _take(res: _Result, name: str, keep: list[str], fixed: dict | None = None):
 
 
 # ------------------------------------------------------------------------ formatting
-_GREEK = {"theta": "θ", "alpha": "α", "phi": "φ", "psi": "ψ", "q": "q"}
+_GREEK = {"theta": "θ", "alpha": "α", "phi": "φ", "psi": "ψ"}
+_SUB = str.maketrans("0123456789", "₀₁₂₃₄₅₆₇₈₉")
 
 
 def _pretty(dim: str) -> str:
-    """Axis name as mathtext, e.g. theta1 -> $\\theta_1$, d4 -> $d_4$."""
+    """Axis name for labels, e.g. theta1 -> θ₁, d4 -> d₄ (plain Unicode: no mathtext fonts)."""
     if dim == "contact":
         return "contact δ"
     if dim == "stiffness":
-        return "stiffness $k_t$"
-    if dim in ("kp", "ki"):
-        return f"$k_{{{dim[1]}}}$"
+        return "stiffness k_t"
     base = dim.rstrip("0123456789")
-    num = dim[len(base):]
-    tex = {"theta": r"\theta", "alpha": r"\alpha", "phi": r"\phi", "psi": r"\psi"}.get(base, base)
-    return f"${tex}_{{{num}}}$" if num else f"${tex}$"
+    return _GREEK.get(base, base) + dim[len(base):].translate(_SUB)
 
 
 def _label(res: _Result, dim: str) -> str:
@@ -279,6 +276,13 @@ def _panel_axes(fig, n: int, right: float = 0.885):
     gs = fig.add_gridspec(rows, cols, left=0.065, right=right, top=0.86, bottom=0.17,
                           wspace=0.32 if cols > 1 else 0.2, hspace=0.55 if rows > 1 else 0.2)
     return [fig.add_subplot(gs[i // cols, i % cols]) for i in range(n)]
+
+
+def _panel_title(ax, title: str, detail: str):
+    ax.set_title(title, fontsize=8.5, pad=12 if detail else 6)
+    if detail:
+        ax.text(0.5, 1.012, detail, transform=ax.transAxes, ha="center", va="bottom", fontsize=6.5,
+                color="0.25")
 
 
 def _chunks(items, k):
@@ -385,7 +389,7 @@ def _draw_cover(doc: _Doc, title: str):
         fig.text(0.04, y, "Axes", fontsize=9.5, weight="bold")
         y -= 0.026
         for i, h in enumerate(("axis", "size", "range", "unit", "spacing")):
-            fig.text((0.04, 0.13, 0.18, 0.36, 0.43)[i], y, h, fontsize=8, style="italic", color="0.3")
+            fig.text((0.04, 0.13, 0.18, 0.36, 0.43)[i], y, h, fontsize=8, color="0.4")
         y -= 0.024
         for name, v in res.coords.items():
             if name == "selection":
@@ -411,7 +415,7 @@ def _draw_cover(doc: _Doc, title: str):
             p = c["passive"]
             body = ", ".join(f"{k} {v:,}" for k, v in p.items() if k != "total")
             fig.text(x0, y, "Passivity", fontsize=8.5, weight="bold")
-            fig.text(x0 + 0.1, y, f"{body}  (of {p['total']:,})", fontsize=8.5)
+            fig.text(x0 + 0.1, y, f"{p['total']:,} points: {body}", fontsize=8.5)
         else:
             fig.text(x0, y, "Passivity: not computed (no [frequency] in the sweep)", fontsize=8.5)
         y -= 0.026
@@ -419,7 +423,7 @@ def _draw_cover(doc: _Doc, title: str):
             s = c["stability"]
             body = ", ".join(f"{k} {v:,}" for k, v in s.items() if k != "total")
             fig.text(x0, y, "Closed loop", fontsize=8.5, weight="bold")
-            fig.text(x0 + 0.1, y, f"{body}  (of {s['total']:,})", fontsize=8.5)
+            fig.text(x0 + 0.1, y, f"{s['total']:,} points: {body}", fontsize=8.5)
         else:
             fig.text(x0, y, "Closed loop: not computed (no contact / stiffness axes)", fontsize=8.5)
         y -= 0.026
@@ -548,22 +552,24 @@ def _passivity_page(fig, res, keep, data, mask, verdict, h, chunk, two_d):
             ax.scatter(x[good], nu.data[good], c=nu.data[good], cmap=cmap, norm=norm, s=16,
                        edgecolors="k", linewidths=0.4, zorder=3)
             e = _edges(x)
-            for i in np.flatnonzero(~good):
-                ax.axvspan(e[i], e[i + 1], facecolor="white", edgecolor=MASK_GREY, hatch="////",
+            bad = np.concatenate([[False], ~good, [False]]).astype(np.int8)
+            starts, stops = np.flatnonzero(np.diff(bad) == 1), np.flatnonzero(np.diff(bad) == -1)
+            for i0, i1 in zip(starts, stops):  # one hatched span per run of undefined points
+                ax.axvspan(e[i0], e[i1], facecolor="white", edgecolor=MASK_GREY, hatch="////",
                            linewidth=0, zorder=0)
             ax.set_xlim(e[[0, -1]])
             ax.set_ylim(-1.08 * h, 1.08 * h)
             ax.set_ylabel("passivity index ν [–]")
         ax.set_xlabel(_label(res, keep[0]))
-        sub = ""
         if ok is not None:
             n_ok, n_def = int(np.sum((ok == 1) & ~okm)), int(np.sum(~okm))
-            sub = f"\npassive (Property 1) at {n_ok} of {n_def} defined points"
-        ax.set_title(_sel_title(label) + sub)
+            _panel_title(ax, _sel_title(label), f"passive (Property 1) at {n_ok} of {n_def} defined points")
+        else:
+            _panel_title(ax, _sel_title(label), "")
     cax = fig.add_axes([0.905, 0.17, 0.014, 0.69])
     sm = mpl.cm.ScalarMappable(norm=norm, cmap=cmap)
     cb = fig.colorbar(sm, cax=cax)
-    cb.set_label("passivity index ν = min$_ω$ λ$_{min}$(H) / max|λ(H)|  [–]   (red: not passive)")
+    cb.set_label("passivity index ν = min over ω of λmin(H) / max|λ(H)|  [–]   (red: not passive)")
     handles = []
     if two_d:
         if any_contour:
@@ -669,7 +675,7 @@ def _stability_page(fig, res, xdim, cls, cmask, alpha, chunk):
         ax.set_xlabel(_label(res, xdim))
         ax.set_ylabel(_label(res, "contact"))
         n = {k: int(np.sum(c == k)) for k in (0, 1, 2, -1)}
-        ax.set_title(_sel_title(label) + f"\nstable {n[0]} · marginal {n[1]} · unstable {n[2]}"
+        _panel_title(ax, _sel_title(label), f"stable {n[0]} · marginal {n[1]} · unstable {n[2]}"
                      + (f" · undefined {n[-1]}" if n[-1] else ""))
     handles = [Patch(facecolor=STAB_COLORS[k], edgecolor="0.3", linewidth=0.5, label=STAB_NAMES[k])
                for k in (0, 1, 2, -1) if k in present or k in (0, 2)]

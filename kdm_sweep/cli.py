@@ -131,8 +131,35 @@ def cmd_validate(args):
     raise InputError(f"unknown proposition {args.prop}")  # pragma: no cover - argparse guards
 
 
+def enable_compilation_cache():
+    """JAX's persistent compilation cache, so a second run skips compilation.
+
+    Location: ``$KDM_SWEEP_CACHE``, else ``$XDG_CACHE_HOME/kdm_sweep/jax`` (``~/.cache``);
+    ``KDM_SWEEP_CACHE=off`` disables it.
+    """
+    import os
+
+    import jax
+
+    loc = os.environ.get("KDM_SWEEP_CACHE")
+    if loc == "off":
+        return None
+    if not loc:
+        base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+        loc = os.path.join(base, "kdm_sweep", "jax")
+    try:
+        os.makedirs(loc, exist_ok=True)
+    except OSError:
+        return None
+    jax.config.update("jax_compilation_cache_dir", loc)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    return loc
+
+
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
+    enable_compilation_cache()
     from .config import ConfigError
     from .store import ResultFileError
 

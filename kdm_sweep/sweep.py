@@ -60,12 +60,18 @@ class Progress:
         if enabled is None:
             enabled = sys.stderr.isatty()
         self.bar = None
+        self.timings: dict[str, float] = {}
+        self._current, self._t = None, time.perf_counter()
         if enabled:
             from tqdm import tqdm
 
             self.bar = tqdm(total=total, unit="pt", unit_scale=True, dynamic_ncols=True, leave=False)
 
     def stage(self, name: str):
+        now = time.perf_counter()
+        if self._current is not None:
+            self.timings[self._current] = now - self._t
+        self._current, self._t = name, now
         if self.bar is not None:
             self.bar.set_description(name)
 
@@ -74,6 +80,7 @@ class Progress:
             self.bar.update(k)
 
     def close(self):
+        self.stage(None)
         if self.bar is not None:
             self.bar.close()
 
@@ -251,4 +258,4 @@ def run_sweep(cfg: SweepConfig, progress: bool | None = None) -> Result:
     }
     for k, v in robot.landmarks().items():
         attrs[f"landmark_{k}"] = v
-    return Result(coords, variables, attrs, {"compute_s": time.perf_counter() - t0})
+    return Result(coords, variables, attrs, {"compute_s": time.perf_counter() - t0, **bar.timings})
