@@ -36,7 +36,6 @@ no passivity) skips its pages.
 
 from __future__ import annotations
 
-import math
 import time
 import tomllib
 from pathlib import Path
@@ -123,7 +122,9 @@ class _Result:
         return len(self.coords[dim]) if dim in self.coords else 1
 
     def selections(self):
-        return [str(s) for s in self.coords.get("selection", [None])]
+        if "selection" not in self.coords:
+            return ["(no selection axis)"]
+        return [str(s) for s in self.coords["selection"]]
 
     def has(self, *names):
         return all(n in self.vars for n in names)
@@ -271,18 +272,19 @@ def _grid_shape(n: int) -> tuple[int, int]:
     return 3, 4
 
 
-def _panel_axes(fig, n: int, right: float = 0.885):
-    rows, cols = _grid_shape(n)
+def _panel_axes(fig, n: int, slots: int, right: float = 0.885):
+    """``n`` panel axes on the grid for ``slots`` panels (the same grid on every page of a set)."""
+    rows, cols = _grid_shape(max(n, slots))
     gs = fig.add_gridspec(rows, cols, left=0.065, right=right, top=0.86, bottom=0.17,
                           wspace=0.32 if cols > 1 else 0.2, hspace=0.55 if rows > 1 else 0.2)
     return [fig.add_subplot(gs[i // cols, i % cols]) for i in range(n)]
 
 
 def _panel_title(ax, title: str, detail: str):
-    ax.set_title(title, fontsize=8.5, pad=12 if detail else 6)
+    ax.set_title(title, fontsize=8.5, pad=13 if detail else 6)
     if detail:
-        ax.text(0.5, 1.012, detail, transform=ax.transAxes, ha="center", va="bottom", fontsize=6.5,
-                color="0.25")
+        ax.annotate(detail, xy=(0.5, 1.0), xycoords="axes fraction", xytext=(0, 3),
+                    textcoords="offset points", ha="center", va="bottom", fontsize=6.5, color="0.25")
 
 
 def _chunks(items, k):
@@ -502,21 +504,20 @@ def _plan_passivity(doc: _Doc):
 
         def draw(fig, page, n_pages, chunk=chunk, title=title):
             _decorate(fig, res, title, sub, page, n_pages)
-            _passivity_page(fig, res, keep, data, mask, verdict, h, chunk, two_d)
+            _passivity_page(fig, res, keep, data, mask, verdict, h, chunk, two_d, len(chunks[0]))
 
         doc.add(title, draw)
 
 
-def _passivity_page(fig, res, keep, data, mask, verdict, h, chunk, two_d):
+def _passivity_page(fig, res, keep, data, mask, verdict, h, chunk, two_d, slots):
     import matplotlib as mpl
     from matplotlib.colors import CenteredNorm
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
-    cmap = mpl.colormaps["RdBu"].copy()
-    cmap.set_bad((0, 0, 0, 0))
+    cmap = mpl.colormaps["RdBu"].with_extremes(bad=(0, 0, 0, 0))
     norm = CenteredNorm(vcenter=0.0, halfrange=h)
-    axes = _panel_axes(fig, len(chunk))
+    axes = _panel_axes(fig, len(chunk), slots)
     x = np.asarray(res.coords[keep[0]], float)
     ncell = data[..., 0].size * len(chunk)
     raster = ncell > RASTER_CELLS
@@ -612,7 +613,7 @@ def _plan_stability(doc: _Doc):
 
         def draw(fig, page, n_pages, chunk=chunk, title=title):
             _decorate(fig, res, title, sub, page, n_pages)
-            _stability_page(fig, res, xdim, cls, cmask, alpha, chunk)
+            _stability_page(fig, res, xdim, cls, cmask, alpha, chunk, len(chunks[0]))
 
         doc.add(title, draw)
 
@@ -639,14 +640,14 @@ def _landmarks(res: _Result, xdim: str):
     return out
 
 
-def _stability_page(fig, res, xdim, cls, cmask, alpha, chunk):
+def _stability_page(fig, res, xdim, cls, cmask, alpha, chunk, slots):
     from matplotlib.colors import BoundaryNorm, ListedColormap
     from matplotlib.lines import Line2D
     from matplotlib.patches import Patch
 
     cmap = ListedColormap([STAB_COLORS[k] for k in (-1, 0, 1, 2)])
     norm = BoundaryNorm([-1.5, -0.5, 0.5, 1.5, 2.5], 4)
-    axes = _panel_axes(fig, len(chunk), right=0.96)
+    axes = _panel_axes(fig, len(chunk), slots, right=0.96)
     x = np.asarray(res.coords[xdim], float)
     y = np.asarray(res.coords["contact"], float)
     xe, ye = _edges(x), _edges(y)

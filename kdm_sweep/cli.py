@@ -23,7 +23,10 @@ def _parser():
     r = sub.add_parser("run", help="run a sweep file into an HDF5 result file")
     r.add_argument("sweep")
     r.add_argument("-o", "--output", required=True)
-    r.add_argument("--force", action="store_true", help="overwrite an existing result")
+    r.add_argument("--force", action="store_true", help="overwrite an existing result (and discard partial results)")
+    r.add_argument("--resume", action="store_true", help="continue from the finished chunks of an interrupted run")
+    r.add_argument("--max-bytes", type=float, default=None,
+                   help="refuse a result larger than this many bytes (default 4e9, or $KDM_SWEEP_MAX_BYTES)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     i = sub.add_parser("info", help="describe a result file")
     i.add_argument("result")
@@ -47,22 +50,57 @@ def _provenance(cfg):
             "device": f"{dev.platform}:{getattr(dev, 'device_kind', dev.platform)}"}
 
 
+def _size_check(cfg, out: Path, limit):
+    import os
+    import shutil
+
+    from .sweep import estimate_result_bytes
+
+    est = estimate_result_bytes(cfg)
+    if limit is None:
+        limit = float(os.environ.get("KDM_SWEEP_MAX_BYTES", 4e9))
+    if est > limit:
+        raise InputError(f"axes: the result would take about {est / 1e9:.3g} GB, over the limit of "
+                         f"{limit / 1e9:.3g} GB (--max-bytes); shrink the grid")
+    free = shutil.disk_usage(out.parent).free
+    if 2 * est > free:  # chunk files + the final file
+        raise InputError(f"{out.parent}: about {2 * est / 1e9:.3g} GB needed, only {free / 1e9:.3g} GB free")
+
+
 def cmd_run(args):
+    from .checkpoint import ChunkStore, RunLock, parts_dir
     from .config import load_sweep
 
     out = Path(args.output)
     cfg = load_sweep(args.sweep)
-    if out.exists() and not args.force:
-        raise InputError(f"{out}: exists; pass --force to overwrite it")
     if not out.parent.exists():
         raise InputError(f"{out.parent}: no such directory")
+    _size_check(cfg, out, args.max_bytes)
+    if out.exists() and not args.force:
+        raise InputError(f"{out}: exists; pass --force to overwrite it")
+    parts = parts_dir(out)
+    if parts.exists() and not (args.resume or args.force):
+        raise InputError(f"{parts}: an interrupted run left partial results; pass --resume to continue "
+                         "it or --force to start over")
     from .store import write_result
-    from .sweep import run_sweep
+    from .sweep import Plan, run_sweep
 
     t0 = time.perf_counter()
-    res = run_sweep(cfg, progress=False if args.quiet else None)
-    write_result(res, out, _provenance(cfg))
-    print(f"{out}: {_summary(res)}; {time.perf_counter() - t0:.1f} s")
+    with RunLock(out):
+        for stale in out.parent.glob(out.name + ".tmp*"):  # a killed writer's leftovers
+            stale.unlink()
+        store = ChunkStore(parts, Plan(cfg).sha256, cfg.chunk_size, resume=args.resume)
+        resumed = store.count()
+        try:
+            res = run_sweep(cfg, progress=False if args.quiet else None, store=store)
+        except KeyboardInterrupt:
+            print(f"kdm-sweep: interrupted; {store.count()} finished chunks kept in {parts}. "
+                  f"Resume with: kdm-sweep run {args.sweep} -o {out} --resume", file=sys.stderr)
+            return 130
+        write_result(res, out, _provenance(cfg))
+        store.remove()
+    note = f" (resumed from {resumed} chunks)" if resumed else ""
+    print(f"{out}: {_summary(res)}; {time.perf_counter() - t0:.1f} s{note}")
     return EXIT_OK
 
 
@@ -160,17 +198,20 @@ def enable_compilation_cache():
 def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     enable_compilation_cache()
+    from .checkpoint import CheckpointError
     from .config import ConfigError
     from .store import ResultFileError
 
     try:
         return {"run": cmd_run, "info": cmd_info, "atlas": cmd_atlas, "validate": cmd_validate}[args.cmd](args)
-    except (ConfigError, ResultFileError, InputError) as e:
+    except (ConfigError, ResultFileError, InputError, CheckpointError) as e:
         print(f"kdm-sweep: error: {e}", file=sys.stderr)
         return EXIT_INPUT
     except KeyboardInterrupt:
         print("kdm-sweep: interrupted; nothing was written under the output name", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # pragma: no cover - e.g. `kdm-sweep info X | head`
+        return EXIT_OK
 
 
 if __name__ == "__main__":  # pragma: no cover

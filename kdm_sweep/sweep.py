@@ -10,13 +10,17 @@ conf × gains × selection    passivity_index, passivity_omega, passive
  … × contact × stiffness    spectral_abscissa, stability_class
 ==========================  ==============================================
 
-``vmap`` and ``jit`` are applied once per quantity, over fixed-size chunks of the
-flattened grid (the last chunk is padded), so peak memory follows the chunk size,
-not the grid size, and each kernel compiles once.
+A :class:`Plan` turns a validated sweep into *stages*; each stage is a per-point
+kernel over the product of some axis groups. ``vmap`` and ``jit`` are applied once
+per stage, over fixed-size chunks of the flattened grid (the last chunk is
+padded), so peak memory follows the chunk size and each kernel compiles once.
+Chunks are the unit of checkpointing (:mod:`kdm_sweep.checkpoint`) and of
+distribution (:mod:`kdm_sweep.distributed`).
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
 import sys
 import time
@@ -30,7 +34,7 @@ import numpy as np
 from . import closed_loop as cl
 from . import conditions as cond
 from . import passivity as pas
-from .config import SweepConfig, selection_matrix
+from .config import SweepConfig, parse_sweep, selection_matrix
 
 DEFAULT_OMEGA = np.logspace(-3, 4, 256)
 
@@ -54,7 +58,7 @@ class Result:
 
 
 class Progress:
-    """A tqdm bar with ETA on a terminal; silent otherwise."""
+    """A tqdm bar with ETA on a terminal; silent otherwise. Records stage timings."""
 
     def __init__(self, total: int, enabled: bool | None = None):
         if enabled is None:
@@ -67,12 +71,12 @@ class Progress:
 
             self.bar = tqdm(total=total, unit="pt", unit_scale=True, dynamic_ncols=True, leave=False)
 
-    def stage(self, name: str):
+    def stage(self, name):
         now = time.perf_counter()
         if self._current is not None:
-            self.timings[self._current] = now - self._t
+            self.timings[self._current] = self.timings.get(self._current, 0.0) + now - self._t
         self._current, self._t = name, now
-        if self.bar is not None:
+        if self.bar is not None and name:
             self.bar.set_description(name)
 
     def update(self, k: int):
@@ -85,34 +89,50 @@ class Progress:
             self.bar.close()
 
 
+# --------------------------------------------------------------------------- chunks
+def grid_sizes(groups) -> tuple[int, ...]:
+    return tuple(int(jax.tree_util.tree_leaves(g)[0].shape[0]) for g in groups)
+
+
+def chunk_bounds(total: int, chunk_size: int):
+    """``[(start, stop), ...]`` covering ``range(total)``; the chunk length is fixed."""
+    chunk = max(1, min(chunk_size, total))
+    return chunk, [(s, min(s + chunk, total)) for s in range(0, total, chunk)]
+
+
+def eval_chunk(fn, groups, sizes, start, stop, chunk):
+    """Outputs of the jitted ``fn`` on flat points ``start:stop`` (padded to ``chunk``)."""
+    idx = np.arange(start, stop)
+    if len(idx) < chunk:
+        idx = np.concatenate([idx, np.full(chunk - len(idx), idx[-1])])
+    multi = np.unravel_index(idx, sizes)
+    args = [jax.tree_util.tree_map(lambda a, m=m: a[m], g) for g, m in zip(groups, multi)]
+    res = fn(*args)
+    return [np.asarray(r)[: stop - start] for r in jax.tree_util.tree_leaves(res)]
+
+
+def assemble(parts, sizes):
+    """Concatenate per-chunk output lists into arrays of shape ``sizes + out_shape``."""
+    out = [np.concatenate(col, axis=0) for col in zip(*parts)]
+    return [o.reshape(tuple(sizes) + o.shape[1:]) for o in out]
+
+
 def map_grid(kernel: Callable, groups, chunk_size: int, progress: Progress | None = None):
     """Evaluate ``kernel(*point_args)`` over the product grid of ``groups``.
 
     ``groups[g]`` is a pytree of arrays with a common leading axis (the points of
-    axis group g); the kernel takes one slice of each. Returns the outputs as a
-    pytree of numpy arrays of shape ``(len(g0), len(g1), ...) + out_shape``.
+    axis group g); the kernel takes one slice of each. Returns the outputs (a list,
+    in the order of the kernel's flattened outputs) with shape ``sizes + out_shape``.
     """
-    sizes = tuple(int(jax.tree_util.tree_leaves(g)[0].shape[0]) for g in groups)
-    total = math.prod(sizes)
-    chunk = max(1, min(chunk_size, total))
+    sizes = grid_sizes(groups)
+    chunk, bounds = chunk_bounds(math.prod(sizes), chunk_size)
     fn = jax.jit(jax.vmap(kernel))
-    out_flat = None
-    for start in range(0, total, chunk):
-        stop = min(start + chunk, total)
-        idx = np.arange(start, stop)
-        if len(idx) < chunk:
-            idx = np.concatenate([idx, np.full(chunk - len(idx), idx[-1])])
-        multi = np.unravel_index(idx, sizes)
-        args = [jax.tree_util.tree_map(lambda a, m=m: a[m], g) for g, m in zip(groups, multi)]
-        res = jax.tree_util.tree_map(np.asarray, fn(*args))
-        if out_flat is None:
-            out_flat = jax.tree_util.tree_map(
-                lambda r: np.empty((total,) + r.shape[1:], r.dtype), res)
-        jax.tree_util.tree_map(lambda o, r: o.__setitem__(slice(start, stop), r[: stop - start]),
-                               out_flat, res)
+    parts = []
+    for start, stop in bounds:
+        parts.append(eval_chunk(fn, groups, sizes, start, stop, chunk))
         if progress is not None:
             progress.update(stop - start)
-    return jax.tree_util.tree_map(lambda o: o.reshape(sizes + o.shape[1:]), out_flat)
+    return assemble(parts, sizes)
 
 
 def _grid(arrays):
@@ -125,116 +145,199 @@ def _gain_matrices(g, n):
     return g[0] * eye, g[1] * eye, g[2] * eye  # Kp, Ki, B
 
 
-def run_sweep(cfg: SweepConfig, progress: bool | None = None) -> Result:
-    """Compute every quantity of a sweep (SPEC §5-6, §8)."""
+# --------------------------------------------------------------------------- the plan
+class Plan:
+    """The stages of one sweep: per-point kernels and the axis groups they run over."""
+
+    def __init__(self, cfg: SweepConfig):
+        self.cfg = cfg
+        self.sha256 = hashlib.sha256(cfg.text.encode()).hexdigest()
+        self.Q = _grid([v for _, v in cfg.joint_axes])
+        self.G = _grid([v for _, v in cfg.gains])
+        self.S = np.stack([selection_matrix(s) for s in cfg.selections])
+        self.omega = cfg.omega if cfg.omega is not None else DEFAULT_OMEGA
+        self.contacts = cfg.contact if cfg.contact is not None else np.zeros(1)
+        self.K = np.asarray(cfg.stiffness) if cfg.stiffness is not None else np.ones(1)
+        self.stages = ["kinematics", "conditions", "prop2"]
+        if cfg.has_passivity:
+            self.stages.append("passivity")
+        if cfg.has_closed_loop:
+            self.stages.append("closed_loop")
+        self._jit: dict[str, Callable] = {}
+
+    @classmethod
+    def from_text(cls, text: str) -> "Plan":
+        return cls(parse_sweep(text))
+
+    # kernels --------------------------------------------------------------
+    def kernel(self, stage: str) -> Callable:
+        cfg, robot, n = self.cfg, self.cfg.robot, self.cfg.n
+        om, ct = jnp.asarray(self.omega), jnp.asarray(self.contacts)
+        if stage == "kinematics":
+            def kin(q):
+                J = robot.jacobian(q, cfg.point, cfg.frame)
+                M = robot.inertia(q)
+                M = 0.5 * (M + M.T)
+                p = robot.expression_point(q, cfg.point)
+                r = jax.vmap(lambda c: robot.contact_point(q, c) - p)(ct)
+                if cfg.frame == "tool":  # offsets in the Jacobian's axes
+                    r = r @ robot.tool_pose(q)[1]
+                return J, M, r, jnp.linalg.svd(M, compute_uv=False)[0]
+            return kin
+        if stage == "conditions":
+            return lambda kin, S: (cond.assumption1(kin[0], S), cond.c1_holds(kin[0], S),
+                                   cond.c1_residual(kin[0], S))
+        if stage == "prop2":
+            def prop2(kin, g):
+                M = kin[1]
+                Kp, Ki, B = _gain_matrices(g, n)
+                _, _, num = pas.joint_torque_passivity(M, B, Kp, Ki, om)
+                return cond.prop2_analytic(M, B, Kp, Ki), num, cond.prop2_margin(M, g[2], g[0], g[1])
+            return prop2
+        if stage == "passivity":
+            def passivity(kin, g, S):
+                J, M = kin[0], kin[1]
+                Kp, Ki, B = _gain_matrices(g, n)
+                if cfg.kind == "joint_torque":
+                    return pas.joint_torque_passivity(M, B, Kp, Ki, om)
+                return pas.force_passivity(J, M, B, Kp, Ki, S, om)
+            return passivity
+        if stage == "closed_loop":
+            De = cl.environment_matrix(cfg.damping, cfg.rotational_damping)
+
+            def closed(kin, g, S, ci, k):
+                J, M, R = kin[0], kin[1], kin[2]
+                Kp, Ki, B = _gain_matrices(g, n)
+                Ke = cl.environment_matrix(k, cfg.rotational_stiffness)
+                A = cl.force_state_matrix(J, M, B, Kp, Ki, S, R[ci], Ke, De)
+                alpha, lam = cl.spectral_abscissa(A)
+                return alpha, cl.stability_class(alpha, lam)
+            return closed
+        raise KeyError(stage)
+
+    def jitted(self, stage: str) -> Callable:
+        if stage not in self._jit:
+            self._jit[stage] = jax.jit(jax.vmap(self.kernel(stage)))
+        return self._jit[stage]
+
+    def groups(self, stage: str, kin=None):
+        """Host arrays of the axis groups of a stage (``kin``: the kinematics outputs)."""
+        if stage == "kinematics":
+            return [self.Q]
+        kin = tuple(kin)
+        return {"conditions": lambda: [kin, self.S],
+                "prop2": lambda: [kin, self.G],
+                "passivity": lambda: [kin, self.G, self.S],
+                "closed_loop": lambda: [kin, self.G, self.S, np.arange(len(self.contacts)), self.K]}[stage]()
+
+    def sizes(self, stage: str) -> tuple[int, ...]:
+        Nc, Ng, Ns = len(self.Q), len(self.G), len(self.S)
+        return {"kinematics": (Nc,), "conditions": (Nc, Ns), "prop2": (Nc, Ng),
+                "passivity": (Nc, Ng, Ns), "closed_loop": (Nc, Ng, Ns, len(self.contacts), len(self.K))}[stage]
+
+    def bounds(self, stage: str):
+        return chunk_bounds(math.prod(self.sizes(stage)), self.cfg.chunk_size)
+
+    def total_points(self) -> int:
+        return sum(math.prod(self.sizes(s)) for s in self.stages)
+
+    def run_chunk(self, stage: str, k: int, kin=None):
+        """The outputs of chunk ``k`` of a stage (a list of numpy arrays)."""
+        chunk, bounds = self.bounds(stage)
+        start, stop = bounds[k]
+        return eval_chunk(self.jitted(stage), self.groups(stage, kin), self.sizes(stage), start, stop, chunk)
+
+
+class LocalExecutor:
+    """Runs chunks in this process, in order."""
+
+    def map(self, plan: Plan, stage: str, ks, kin):
+        for k in ks:
+            yield k, plan.run_chunk(stage, k, kin)
+
+
+def _run_stage(plan, stage, kin, executor, store, bar):
+    chunk, bounds = plan.bounds(stage)
+    parts: dict[int, list] = {}
+    todo = []
+    for k, (start, stop) in enumerate(bounds):
+        got = store.get(stage, k) if store is not None else None
+        if got is not None:
+            parts[k] = got
+            bar.update(stop - start)
+        else:
+            todo.append(k)
+    for k, out in executor.map(plan, stage, todo, kin):
+        if store is not None:
+            store.put(stage, k, out)
+        parts[k] = out
+        bar.update(bounds[k][1] - bounds[k][0])
+    return assemble([parts[k] for k in range(len(bounds))], plan.sizes(stage))
+
+
+def run_sweep(cfg: SweepConfig, progress: bool | None = None, store=None, executor=None) -> Result:
+    """Compute every quantity of a sweep (SPEC §5-6, §8).
+
+    ``store``: a :class:`kdm_sweep.checkpoint.ChunkStore` (finished chunks are read
+    from it and new ones written to it); ``executor``: where chunks run (default:
+    this process; :class:`kdm_sweep.distributed.DaskExecutor` for a cluster).
+    """
     t0 = time.perf_counter()
-    robot, n = cfg.robot, cfg.n
+    plan = Plan(cfg)
+    executor = executor or LocalExecutor()
+    bar = Progress(plan.total_points(), progress)
+    out = {}
+    for stage in plan.stages:
+        bar.stage(stage)
+        out[stage] = _run_stage(plan, stage, out.get("kinematics"), executor, store, bar)
+    bar.close()
+    return _result(plan, out, {"compute_s": time.perf_counter() - t0, **bar.timings})
+
+
+def _result(plan: Plan, out: dict, timings: dict) -> Result:
+    cfg, robot = plan.cfg, plan.cfg.robot
     joint_names = [j for j, _ in cfg.joint_axes]
-    Q = _grid([v for _, v in cfg.joint_axes])
-    G = _grid([v for _, v in cfg.gains])
-    Ss = np.stack([selection_matrix(s) for s in cfg.selections])
-    Nc, Ng, Ns = len(Q), len(G), len(Ss)
-    omega = cfg.omega if cfg.omega is not None else DEFAULT_OMEGA
-    om = jnp.asarray(omega)
-    contacts = cfg.contact if cfg.contact is not None else np.zeros(1)
-    ct = jnp.asarray(contacts)
-
-    total = Nc + Nc * Ns + Nc * Ng + (Nc * Ng * Ns if cfg.has_passivity else 0)
-    if cfg.has_closed_loop:
-        total += Nc * Ng * Ns * len(cfg.contact) * len(cfg.stiffness)
-    bar = Progress(total, progress)
-    chunk = cfg.chunk_size
-
-    def kin(q):
-        J = robot.jacobian(q, cfg.point, cfg.frame)
-        M = robot.inertia(q)
-        M = 0.5 * (M + M.T)
-        p = robot.expression_point(q, cfg.point)
-        r = jax.vmap(lambda c: robot.contact_point(q, c) - p)(ct)
-        if cfg.frame == "tool":  # offsets in the Jacobian's axes
-            R = robot.tool_pose(q)[1]
-            r = r @ R
-        sig = jnp.linalg.svd(M, compute_uv=False)[0]
-        return J, M, r, sig
-
-    bar.stage("kinematics")
-    J, M, R_off, sigM = map_grid(kin, [Q], chunk, bar)
-
-    bar.stage("conditions")
-    a1, c1, c1r = map_grid(lambda J_, S: (cond.assumption1(J_, S), cond.c1_holds(J_, S),
-                                          cond.c1_residual(J_, S)), [J, Ss], chunk, bar)
-
-    def prop2(M_, g):
-        Kp, Ki, B = _gain_matrices(g, n)
-        _, _, num = pas.joint_torque_passivity(M_, B, Kp, Ki, om)
-        return cond.prop2_analytic(M_, B, Kp, Ki), num, cond.prop2_margin(M_, g[2], g[0], g[1])
-
-    bar.stage("prop2")
-    p2a, p2n, p2m = map_grid(prop2, [M, G], chunk, bar)
-
+    Ns = len(plan.S)
     cshape = tuple(len(v) for _, v in cfg.joint_axes)
     gshape = tuple(len(v) for _, v in cfg.gains)
     cdims, gdims = tuple(joint_names), ("kp", "ki", "b")
-    variables: dict[str, Variable] = {}
-    a1_cs = a1.reshape(cshape + (Ns,))
+    _, _, _, sigM = out["kinematics"]
+    a1, c1, c1r = out["conditions"]
+    p2a, p2n, p2m = out["prop2"]
     bool_attrs = {"flag_values": np.array([0, 1], np.int8), "flag_meanings": "false true"}
-    variables["assumption1"] = Variable(cdims + ("selection",), a1_cs.astype(np.int8),
-                                        dict(bool_attrs, long_name="rank J = n and rank RJ = n"))
-    variables["c1_holds"] = Variable(cdims + ("selection",), c1.reshape(cshape + (Ns,)).astype(np.int8),
-                                     dict(bool_attrs, long_name="S J = J (Prop. 3, C1)"))
-    variables["c1_residual"] = Variable(cdims + ("selection",), c1r.reshape(cshape + (Ns,)),
-                                        {"long_name": "max|SJ - J| / max|J|"})
-    variables["sigma_max_M"] = Variable(cdims, sigM.reshape(cshape), {"long_name": "largest singular value of M(q)"})
-    variables["prop2_analytic"] = Variable(cdims + gdims, p2a.reshape(cshape + gshape).astype(np.int8),
-                                           dict(bool_attrs, long_name="conditions (21 a-d)"))
-    variables["prop2_numeric"] = Variable(cdims + gdims, p2n.reshape(cshape + gshape).astype(np.int8),
-                                          dict(bool_attrs, long_name="Property 1 on Y_tau (20)"))
-    variables["prop2_margin"] = Variable(cdims + gdims, p2m.reshape(cshape + gshape),
-                                         {"long_name": "b (kp+1)/ki - sigma_max(M) (24)"})
+    V = Variable
+    variables = {
+        "assumption1": V(cdims + ("selection",), a1.reshape(cshape + (Ns,)).astype(np.int8),
+                         dict(bool_attrs, long_name="rank J = n and rank RJ = n")),
+        "c1_holds": V(cdims + ("selection",), c1.reshape(cshape + (Ns,)).astype(np.int8),
+                      dict(bool_attrs, long_name="S J = J (Prop. 3, C1)")),
+        "c1_residual": V(cdims + ("selection",), c1r.reshape(cshape + (Ns,)), {"long_name": "max|SJ - J| / max|J|"}),
+        "sigma_max_M": V(cdims, sigM.reshape(cshape), {"long_name": "largest singular value of M(q)"}),
+        "prop2_analytic": V(cdims + gdims, p2a.reshape(cshape + gshape).astype(np.int8),
+                            dict(bool_attrs, long_name="conditions (21 a-d)")),
+        "prop2_numeric": V(cdims + gdims, p2n.reshape(cshape + gshape).astype(np.int8),
+                           dict(bool_attrs, long_name="Property 1 on Y_tau (20)")),
+        "prop2_margin": V(cdims + gdims, p2m.reshape(cshape + gshape), {"long_name": "b (kp+1)/ki - sigma_max(M) (24)"}),
+    }
     undefined = ~a1.astype(bool)  # (Nc, Ns)
-
-    if cfg.has_passivity:
-        def passivity(JM, g, S):
-            J_, M_ = JM
-            Kp, Ki, B = _gain_matrices(g, n)
-            if cfg.kind == "joint_torque":
-                return pas.joint_torque_passivity(M_, B, Kp, Ki, om)
-            return pas.force_passivity(J_, M_, B, Kp, Ki, S, om)
-
-        bar.stage("passivity")
-        idx, wmin, ok = map_grid(passivity, [(J, M), G, Ss], chunk, bar)
-        mask = np.broadcast_to(undefined[:, None, :], idx.shape).reshape(cshape + gshape + (Ns,))
-        pdims = cdims + gdims + ("selection",)
+    if "passivity" in out:
+        idx, wmin, ok = out["passivity"]
         shp = cshape + gshape + (Ns,)
-        variables["passivity_index"] = Variable(pdims, idx.reshape(shp), {"long_name": "min over omega of nu"}, mask)
-        variables["passivity_omega"] = Variable(pdims, wmin.reshape(shp), {"long_name": "omega at the min", "units": "rad/s"}, mask)
-        variables["passive"] = Variable(pdims, ok.reshape(shp).astype(np.int8),
-                                        dict(bool_attrs, long_name="Property 1 verdict"), mask)
-
-    if cfg.has_closed_loop:
-        K = np.asarray(cfg.stiffness)
-        env_rot = (cfg.rotational_stiffness, cfg.damping, cfg.rotational_damping)
-
-        def closed(conf, g, S, ci, k):
-            J_, M_, R_ = conf
-            Kp, Ki, B = _gain_matrices(g, n)
-            Ke = cl.environment_matrix(k, env_rot[0])
-            De = cl.environment_matrix(env_rot[1], env_rot[2])
-            A = cl.force_state_matrix(J_, M_, B, Kp, Ki, S, R_[ci], Ke, De)
-            alpha, lam = cl.spectral_abscissa(A)
-            return alpha, cl.stability_class(alpha, lam)
-
-        bar.stage("closed loop")
-        alpha, cls = map_grid(closed, [(J, M, R_off), G, Ss, np.arange(len(contacts)), K], chunk, bar)
-        shp = cshape + gshape + (Ns, len(contacts), len(K))
+        mask = np.broadcast_to(undefined[:, None, :], idx.shape).reshape(shp)
+        pdims = cdims + gdims + ("selection",)
+        variables["passivity_index"] = V(pdims, idx.reshape(shp), {"long_name": "min over omega of nu"}, mask)
+        variables["passivity_omega"] = V(pdims, wmin.reshape(shp), {"long_name": "omega at the min", "units": "rad/s"}, mask)
+        variables["passive"] = V(pdims, ok.reshape(shp).astype(np.int8), dict(bool_attrs, long_name="Property 1 verdict"), mask)
+    if "closed_loop" in out:
+        alpha, cls = out["closed_loop"]
+        shp = cshape + gshape + (Ns, len(plan.contacts), len(plan.K))
         mask = np.broadcast_to(undefined[:, None, :, None, None], alpha.shape).reshape(shp)
         cls = np.where(mask, cl.UNDEFINED, cls.reshape(shp)).astype(np.int8)
         sdims = cdims + gdims + ("selection", "contact", "stiffness")
-        variables["spectral_abscissa"] = Variable(sdims, alpha.reshape(shp), {"long_name": "max Re eig(A)", "units": "1/s"}, mask)
-        variables["stability_class"] = Variable(sdims, cls, {
+        variables["spectral_abscissa"] = V(sdims, alpha.reshape(shp), {"long_name": "max Re eig(A)", "units": "1/s"}, mask)
+        variables["stability_class"] = V(sdims, cls, {
             "flag_values": np.array(cl.FLAG_VALUES, np.int8), "flag_meanings": cl.FLAG_MEANINGS,
             "long_name": "closed-loop stability with the environment"})
-    bar.close()
 
     coords: dict[str, tuple[np.ndarray, dict]] = {}
     for (j, v), t in zip(cfg.joint_axes, robot.active_types):
@@ -247,15 +350,27 @@ def run_sweep(cfg: SweepConfig, progress: bool | None = None) -> Result:
         coords["contact"] = (np.asarray(cfg.contact), {"units": "m", "kind": "contact"})
         coords["stiffness"] = (np.asarray(cfg.stiffness), {"units": "N/m", "kind": "stiffness"})
     if cfg.has_passivity:
-        coords["omega"] = (np.asarray(omega), {"units": "rad/s", "kind": "frequency"})
-
+        coords["omega"] = (np.asarray(plan.omega), {"units": "rad/s", "kind": "frequency"})
     attrs = {
         "name": cfg.name, "robot": cfg.model, "controller": cfg.kind,
         "expression_point": cfg.point if isinstance(cfg.point, str) else f"distance_from_tip={cfg.point}",
-        "expression_frame": cfg.frame, "joints": ",".join(joint_names), "n": n,
+        "expression_frame": cfg.frame, "joints": ",".join(joint_names), "n": cfg.n,
         "rotational_stiffness": cfg.rotational_stiffness, "damping": cfg.damping,
-        "rotational_damping": cfg.rotational_damping,
+        "rotational_damping": cfg.rotational_damping, "sweep_sha256": plan.sha256,
     }
     for k, v in robot.landmarks().items():
         attrs[f"landmark_{k}"] = v
-    return Result(coords, variables, attrs, {"compute_s": time.perf_counter() - t0, **bar.timings})
+    return Result(coords, variables, attrs, timings)
+
+
+def estimate_result_bytes(cfg: SweepConfig) -> int:
+    """Bytes of the stored variables (uncompressed), from the axis lengths alone."""
+    nc = math.prod(len(v) for _, v in cfg.joint_axes)
+    ng = math.prod(len(v) for _, v in cfg.gains)
+    ns = len(cfg.selections)
+    b = nc * ns * (1 + 1 + 8) + nc * 8 + nc * ng * (1 + 1 + 8)
+    if cfg.has_passivity:
+        b += nc * ng * ns * (8 + 8 + 1)
+    if cfg.has_closed_loop:
+        b += nc * ng * ns * len(cfg.contact) * len(cfg.stiffness) * (8 + 1)
+    return int(b)

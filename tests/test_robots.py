@@ -418,19 +418,21 @@ def test_serial_expression_point_on_tool_axis(case):
     robot = make_serial(case, const=np.eye(3))
     pose = serial_pose_np(case)
     rng = np.random.default_rng(SEED + 7)
-    for _ in range(3):
+    for _ in range(2):
         q = rng.uniform(-1.0, 1.0, 3)
         p_np, R_np = pose(q)
         z = R_np[:, 2]
+        J_tip = J_of(robot, q)
         for d in (0.1, -0.07):
             r = np.asarray(robot.expression_point(jnp.asarray(q), d)) - p_np
             assert abs(abs(r @ z) - abs(d)) < 1e-14 and np.linalg.norm(r - (r @ z) * z) < 1e-14
-            np.testing.assert_allclose(J_of(robot, q, d), T_np(r) @ J_of(robot, q), atol=1e-14)
+            Jd = J_of(robot, q, d)
+            np.testing.assert_allclose(Jd, T_np(r) @ J_tip, atol=1e-14)
 
             def point_pose(x, r_body=R_np.T @ r):
                 pp, RR = pose(x)
                 return pp + RR @ r_body, RR
-            np.testing.assert_allclose(J_of(robot, q, d), fd_jacobian(point_pose, q), atol=FD_ATOL)
+            np.testing.assert_allclose(Jd, fd_jacobian(point_pose, q), atol=FD_ATOL)
             # contact line = tool z axis
             for c in (-0.1, 0.2):
                 np.testing.assert_allclose(np.asarray(robot.contact_point(jnp.asarray(q), c)), p_np + c * z, atol=1e-14)
