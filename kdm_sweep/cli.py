@@ -25,6 +25,8 @@ def _parser():
     r.add_argument("-o", "--output", required=True)
     r.add_argument("--force", action="store_true", help="overwrite an existing result (and discard partial results)")
     r.add_argument("--resume", action="store_true", help="continue from the finished chunks of an interrupted run")
+    r.add_argument("--scheduler", help="run the chunks on a Dask cluster at tcp://HOST:PORT")
+    r.add_argument("--workers", type=int, help="start a local Dask cluster with N worker processes")
     r.add_argument("--max-bytes", type=float, default=None,
                    help="refuse a result larger than this many bytes (default 4e9, or $KDM_SWEEP_MAX_BYTES)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -68,7 +70,7 @@ def _size_check(cfg, out: Path, limit):
 
 
 def cmd_run(args):
-    from .checkpoint import ChunkStore, RunLock, parts_dir
+    from .checkpoint import parts_dir
     from .config import load_sweep
 
     out = Path(args.output)
@@ -82,17 +84,42 @@ def cmd_run(args):
     if parts.exists() and not (args.resume or args.force):
         raise InputError(f"{parts}: an interrupted run left partial results; pass --resume to continue "
                          "it or --force to start over")
+    if args.workers is not None and args.workers < 1:
+        raise InputError("--workers: must be >= 1")
+    client = executor = None
+    if args.scheduler or args.workers:
+        from .distributed import DaskExecutor, client_for
+
+        try:
+            client = client_for(args.scheduler, args.workers)
+        except ImportError as e:
+            raise InputError(str(e)) from None
+        except OSError as e:
+            raise InputError(f"--scheduler {args.scheduler}: cannot connect: {e}") from None
+        executor = DaskExecutor(client)
+    t0 = time.perf_counter()
+    try:
+        return _run_locked(args, cfg, out, parts, executor, t0)
+    finally:
+        if client is not None:
+            cluster = client.cluster
+            client.close()
+            if cluster is not None and not args.scheduler:
+                cluster.close()
+
+
+def _run_locked(args, cfg, out, parts, executor, t0):
+    from .checkpoint import ChunkStore, RunLock
     from .store import write_result
     from .sweep import Plan, run_sweep
 
-    t0 = time.perf_counter()
     with RunLock(out):
         for stale in out.parent.glob(out.name + ".tmp*"):  # a killed writer's leftovers
             stale.unlink()
         store = ChunkStore(parts, Plan(cfg).sha256, cfg.chunk_size, resume=args.resume)
         resumed = store.count()
         try:
-            res = run_sweep(cfg, progress=False if args.quiet else None, store=store)
+            res = run_sweep(cfg, progress=False if args.quiet else None, store=store, executor=executor)
         except KeyboardInterrupt:
             print(f"kdm-sweep: interrupted; {store.count()} finished chunks kept in {parts}. "
                   f"Resume with: kdm-sweep run {args.sweep} -o {out} --resume", file=sys.stderr)

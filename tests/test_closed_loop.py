@@ -271,22 +271,28 @@ def test_one_dof_fx_with_sensor_selection_other_components():
 
 # ------------------------------------------------------------------ marginal free direction
 def test_theta3_spin_under_point_clamp_is_marginal():
-    """n = 4, clamp at the tip, k_r = 0: θ3 spins freely. Its chain Δθ3' = θ̇3,
-    z3' = 0 gives exact zero eigenvalues of A (SPEC §5: class 1, marginal)."""
+    """n = 4, point clamp (k_r = 0) on the instrument axis: θ3 spins freely.
+
+    Oracle: the θ3 column of J_c = T(-c u) [0; u] is [0; u] (no contact velocity), and
+    the θ3 row of G_m is u·(r × f) = 0 for r ∥ u; so the chain Δθ3' = θ̇3, z3' = 0
+    decouples and A has exact zero eigenvalues (SPEC §5: class 1, marginal), for a
+    coupled M as well."""
     rng = np.random.default_rng(SEED + 3)
-    J, u, _ = mc2e(0.2, -0.4, 0.7, 0.1, joints=("theta1", "theta2", "theta3", "d4"))
-    M = np.diag([1.0, 1.0, 0.05, 3.0])
-    B, Kp, Ki = gains(4)
-    for label in ("fx,fy,fz,mx,my,mz",):
-        S, r = sel(label), np.zeros(3)
-        lam, _ = check_against_interconnection(J, M, B, Kp, Ki, S, r, env(1e3, 0.0), env(0.0, 0.0))
-        A = state_matrix(J, M, B, Kp, Ki, S, r, env(1e3, 0.0), env(0.0, 0.0))
-        alpha, lmax = cl.spectral_abscissa(A)
-        # oracle: the θ3 column of J_c is [0; u] (no force) and the moment at P of a
-        # point force at P is 0, so rows/columns of θ3 decouple: eigenvalues 0, 0, -B33/M33
-        assert np.sum(np.abs(lam) < 1e-6) >= 2
-        assert int(cl.stability_class(alpha, lmax)) == cl.MARGINAL
-    del rng
+    joints = ("theta1", "theta2", "theta3", "d4")
+    for q in [(0.2, -0.4, 0.7, 0.1), (-0.6, 0.5, -2.0, 0.03)]:
+        J, u, _ = mc2e(*q, joints=joints)
+        M = spd(rng, 4) + np.diag([1.0, 1.0, 0.05, 3.0])
+        B, Kp, Ki = gains(4)
+        for label in ("fx,fy,fz,mx,my,mz", "fz,mx,my,mz"):
+            for c in (0.0, 0.35):
+                S, r = sel(label), -c * u
+                lam, lam_cl = check_against_interconnection(J, M, B, Kp, Ki, S, r, env(1e3, 0.0), env(0.0, 0.0))
+                assert np.sum(np.abs(lam) < 1e-6) >= 2
+                rest = lam_cl[np.abs(lam_cl) > 1e-6]
+                assert np.all(rest.real < -1e-6)  # oracle: nothing unstable besides the free spin
+                A = state_matrix(J, M, B, Kp, Ki, S, r, env(1e3, 0.0), env(0.0, 0.0))
+                alpha, lmax = cl.spectral_abscissa(A)
+                assert int(cl.stability_class(alpha, lmax)) == cl.MARGINAL, (q, label, c, float(alpha))
 
 
 # ------------------------------------------------------------------ thresholds

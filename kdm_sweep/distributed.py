@@ -1,0 +1,71 @@
+"""Scale-out: sweep chunks as Dask distributed tasks (optional extra ``kdm-sweep[dask]``).
+
+The client keeps the plan, the chunk store and the result; each task ships the sweep
+text, the stage name and the chunk index. A worker builds the :class:`~kdm_sweep.sweep.Plan`
+once per sweep and compiles each stage once (``_PLANS`` below), so a worker evaluates
+exactly the same jitted function on exactly the same padded chunk as a local run:
+results are identical on the same device, and resume uses the same chunk files.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+_PLANS: dict[str, object] = {}
+
+
+@dataclass(frozen=True)
+class _Blob:
+    """One scattered object (the kinematics outputs) instead of a collection of futures."""
+
+    arrays: tuple
+
+
+def _remote_chunk(text: str, stage: str, k: int, kin_blob):
+    import hashlib
+
+    from .cli import enable_compilation_cache
+    from .sweep import Plan
+
+    key = hashlib.sha256(text.encode()).hexdigest()
+    plan = _PLANS.get(key)
+    if plan is None:
+        enable_compilation_cache()
+        plan = _PLANS[key] = Plan.from_text(text)
+    return plan.run_chunk(stage, k, None if kin_blob is None else kin_blob.arrays)
+
+
+class DaskExecutor:
+    """Runs chunks on a ``distributed.Client``; yields them as they complete."""
+
+    def __init__(self, client):
+        self.client = client
+        self._blob = (None, None)  # (id of the kinematics outputs, their future): scattered once
+
+    def map(self, plan, stage, ks, kin):
+        from distributed import as_completed
+
+        ks = list(ks)
+        if not ks:
+            return
+        blob = None
+        if kin is not None:
+            if self._blob[0] != id(kin):
+                self._blob = (id(kin), self.client.scatter(_Blob(tuple(kin)), broadcast=True, hash=False))
+            blob = self._blob[1]
+        futs = {self.client.submit(_remote_chunk, plan.cfg.text, stage, k, blob, pure=False): k for k in ks}
+        for fut in as_completed(futs):
+            yield futs[fut], fut.result()
+
+
+def client_for(scheduler: str | None = None, workers: int | None = None):
+    """A client on ``scheduler`` (``tcp://HOST:PORT``) or on a new loopback LocalCluster."""
+    try:
+        from distributed import Client, LocalCluster
+    except ImportError:
+        raise ImportError("Dask is not installed: pip install 'kdm-sweep[dask]'") from None
+    if scheduler:
+        return Client(scheduler, timeout="30s")
+    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                           host="127.0.0.1", dashboard_address=None)
+    return Client(cluster)

@@ -1,0 +1,214 @@
+"""Oracle tests for kdm_sweep/conditions.py (SPEC §6).
+
+Oracles: NumPy SVD ranks on constructed Jacobians (rank-deficient J, selections of
+rows where J is zero, singular-value ratios either side of 1e-9), constructed
+zero rows for C1 either side of the 1e-12 tolerance, an independent NumPy
+implementation of Prop. 2's conditions (21 a-d) with (21c) read as its symmetric
+part (57), on random SPD matrices with each condition broken one at a time, and
+the closed form (24).
+"""
+
+import itertools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import kdm_sweep  # noqa: F401  (x64)
+from kdm_sweep import conditions as cond
+
+SEED = 1234
+COMPONENTS = ("fx", "fy", "fz", "mx", "my", "mz")
+
+assumption1 = jax.jit(cond.assumption1)
+c1_holds = jax.jit(cond.c1_holds)
+prop2_conditions = jax.jit(cond.prop2_conditions)
+prop2_analytic = jax.jit(cond.prop2_analytic)
+
+
+def sel(components):
+    return np.diag([1.0 if c in components else 0.0 for c in COMPONENTS])
+
+
+def all_selections(n):
+    return [sel(c) for c in itertools.combinations(COMPONENTS, n)] + [np.eye(6)]
+
+
+def np_full_rank(A, tol=1e-9):
+    s = np.linalg.svd(A, compute_uv=False)
+    return s[-1] > tol * s[0]
+
+
+def with_singular_values(rng, svals, m=6):
+    n = len(svals)
+    U, _ = np.linalg.qr(rng.standard_normal((m, n)))
+    V, _ = np.linalg.qr(rng.standard_normal((n, n)))
+    return U @ np.diag(svals) @ V.T
+
+
+# ------------------------------------------------------------------ assumption 1
+def test_assumption1_full_rank_and_rank_deficient():
+    rng = np.random.default_rng(SEED)
+    for n in (2, 3, 4):
+        J = rng.standard_normal((6, n))
+        assert bool(assumption1(J, np.eye(6)))
+        # a generic J: every selection keeps rank n
+        for S in all_selections(n):
+            assert bool(assumption1(J, S)) == (np_full_rank(J) and np_full_rank(S @ J)) is True
+        # rank deficient: last column a combination of the others
+        Jd = J.copy()
+        Jd[:, -1] = Jd[:, :-1] @ rng.standard_normal(n - 1)
+        assert not np_full_rank(Jd)
+        for S in all_selections(n)[:5] + [np.eye(6)]:
+            assert not bool(assumption1(Jd, S))
+
+
+def test_assumption1_selection_of_zero_rows():
+    """MC2E-like structure: rows vx, vy of J are zero (fulcrum, tool axes)."""
+    rng = np.random.default_rng(SEED + 1)
+    J = rng.standard_normal((6, 4))
+    J[:2] = 0.0
+    for S in all_selections(4):
+        expected = np_full_rank(J) and np_full_rank(S @ J)
+        assert bool(assumption1(J, S)) == expected
+        picks_zero_row = S[0, 0] == 1 or S[1, 1] == 1
+        assert expected == (not picks_zero_row)  # 4 of the 4 non-zero rows are needed
+    # n = 3, J with only linear rows: any selection containing a moment is rank deficient
+    J3 = np.vstack([rng.standard_normal((3, 3)), np.zeros((3, 3))])
+    assert bool(assumption1(J3, sel(("fx", "fy", "fz"))))
+    assert not bool(assumption1(J3, sel(("mx", "my", "mz"))))
+    assert not bool(assumption1(J3, sel(("fx", "fy", "mz"))))
+
+
+@pytest.mark.parametrize("ratio,expected", [(1e-8, True), (2e-9, True), (5e-10, False), (1e-11, False)])
+def test_assumption1_both_sides_of_rank_tolerance(ratio, expected):
+    rng = np.random.default_rng(SEED + 2)
+    J = with_singular_values(rng, [2.0, 1.0, 2.0 * ratio])
+    assert np_full_rank(J) == expected
+    assert bool(assumption1(J, np.eye(6))) == expected
+
+
+# ------------------------------------------------------------------ C1
+@pytest.mark.parametrize("delta,expected", [(0.0, True), (1e-13, True), (9e-13, True), (1.1e-12, False), (1e-11, False), (1e-3, False)])
+def test_c1_holds_both_sides_of_tolerance(delta, expected):
+    rng = np.random.default_rng(SEED + 3)
+    J = rng.standard_normal((6, 4))
+    J[:2] = 0.0
+    S = sel(("fz", "mx", "my", "mz"))
+    Jp = J.copy()
+    Jp[1, 2] = delta * np.max(np.abs(J))  # a tiny entry in an unselected row
+    scale = np.max(np.abs(Jp))
+    residual = np.max(np.abs(S @ Jp - Jp)) / scale
+    assert (residual <= 1e-12) == expected
+    assert bool(c1_holds(Jp, S)) == expected
+    np.testing.assert_allclose(float(cond.c1_residual(Jp, S)), residual, rtol=1e-12, atol=1e-300)
+
+
+def test_c1_over_all_selections():
+    rng = np.random.default_rng(SEED + 4)
+    J = rng.standard_normal((6, 3))
+    J[[1, 3, 5]] = 0.0  # nonzero rows: fx, fz, my
+    for S in all_selections(3):
+        expected = np.max(np.abs(S @ J - J)) <= 1e-12 * np.max(np.abs(J))
+        assert bool(c1_holds(J, S)) == expected
+        covers = all(S[i, i] == 1 for i in (0, 2, 4))
+        assert expected == covers
+    assert bool(c1_holds(rng.standard_normal((6, 3)), np.eye(6)))
+
+
+# ------------------------------------------------------------------ Prop. 2 (21 a-d)
+def np_prop2(M, B, Kp, Ki, tol=1e-9):
+    """Independent (21 a-d): a) B^-1 Ki symmetric PSD; b) Kp M = M Kp;
+    c) K'B + BK' - (Ki M + M Ki) PSD (symmetric part, (57)); d) B Ki = Ki B."""
+    n = M.shape[0]
+    X = np.linalg.inv(B) @ Ki
+    sx = np.abs(X).max()
+    a = np.abs(X - X.T).max() <= tol * sx and np.linalg.eigvalsh(0.5 * (X + X.T))[0] >= -tol * sx
+    b = np.abs(Kp @ M - M @ Kp).max() <= tol * np.abs(M).max() * np.abs(Kp).max()
+    Kq = np.eye(n) + Kp
+    H = Kq @ B + B @ Kq - (Ki @ M + M @ Ki)
+    c = np.linalg.eigvalsh(0.5 * (H + H.T))[0] >= -tol * (np.abs(Kq @ B).max() + np.abs(Ki @ M).max())
+    d = np.abs(B @ Ki - Ki @ B).max() <= tol * np.abs(B).max() * np.abs(Ki).max()
+    return bool(a), bool(b), bool(c), bool(d)
+
+
+def spd(rng, n, floor=0.3):
+    X = rng.standard_normal((n, n))
+    return X @ X.T + floor * np.eye(n)
+
+
+def orth(rng, n):
+    return np.linalg.qr(rng.standard_normal((n, n)))[0]
+
+
+def prop2_case(rng, n, broken):
+    """Random SPD M and gains satisfying (21 a-d), except the ``broken`` ones.
+
+    Kp = 0.5 I + 0.1 M commutes with M although not scalar; B and Ki share their
+    eigenvectors (so they commute and B^-1 Ki is SPD); Ki small so (21c) holds.
+    For symmetric B, Ki, a symmetric B^-1 Ki forces B Ki = Ki B, so (21d) cannot
+    break alone: "d" breaks (a) too.
+    """
+    M = spd(rng, n)
+    Q = orth(rng, n)
+    B = Q @ np.diag(rng.uniform(20.0, 50.0, n)) @ Q.T
+    Kp = 0.5 * np.eye(n) + 0.1 * M
+    Ki = Q @ np.diag(rng.uniform(0.2, 1.0, n)) @ Q.T
+    if broken == "a":  # B^-1 Ki symmetric but indefinite (Ki not PSD), still commuting
+        Ki = Q @ np.diag(np.r_[rng.uniform(0.2, 1.0, n - 1), -0.3]) @ Q.T
+    elif broken == "b":  # Kp diagonal, M non-diagonal; B scalar so K'B + BK' = 2bK' ≻ 0
+        Kp = np.diag(np.linspace(0.2, 3.0, n))
+        B = 30.0 * np.eye(n)
+        Ki = 0.5 * np.eye(n)
+    elif broken == "c":  # Ki too large: (1 + kp) B - Ki M indefinite
+        sig = np.linalg.norm(M, 2)
+        Ki = Q @ np.diag(rng.uniform(3.0, 4.0, n) * 60.0 / max(sig, 1e-3)) @ Q.T
+    elif broken == "d":  # B and Ki with different eigenvectors
+        Ki = orth(rng, n) @ np.diag(rng.uniform(0.2, 1.0, n)) @ orth(rng, n).T
+        Ki = 0.5 * (Ki + Ki.T) + 0.5 * np.eye(n)
+    return M, B, Kp, Ki
+
+
+EXPECTED = {None: (True, True, True, True), "a": (False, True, True, True), "b": (True, False, True, True),
+            "c": (True, True, False, True), "d": (False, True, True, False)}
+
+
+@pytest.mark.parametrize("n", [2, 3, 4])
+@pytest.mark.parametrize("broken", [None, "a", "b", "c", "d"])
+def test_prop2_conditions_against_numpy(n, broken):
+    rng = np.random.default_rng(SEED + 10 * n + (ord(broken) if broken else 0))
+    for _ in range(4):
+        M, B, Kp, Ki = prop2_case(rng, n, broken)
+        oracle = np_prop2(M, B, Kp, Ki)
+        assert oracle == EXPECTED[broken]  # the construction does what it says
+        got = tuple(bool(x) for x in prop2_conditions(M, B, Kp, Ki))
+        assert got == oracle
+        assert bool(prop2_analytic(M, B, Kp, Ki)) == all(oracle)
+
+
+def test_prop2_analytic_random_matrices_against_numpy():
+    """Generic random SPD gains (mostly violating b and d): the verdicts agree."""
+    rng = np.random.default_rng(SEED + 99)
+    for _ in range(30):
+        n = int(rng.integers(1, 5))
+        M, B, Kp, Ki = spd(rng, n), spd(rng, n), spd(rng, n), spd(rng, n)
+        assert tuple(bool(x) for x in prop2_conditions(M, B, Kp, Ki)) == np_prop2(M, B, Kp, Ki)
+
+
+# ------------------------------------------------------------------ (24)
+def test_prop2_margin_closed_form_and_sign():
+    rng = np.random.default_rng(SEED + 5)
+    for n in (1, 2, 3, 4):
+        for _ in range(3):
+            M = spd(rng, n)
+            sig = np.linalg.svd(M, compute_uv=False)[0]
+            b, kp = rng.uniform(10, 60), rng.uniform(0.1, 2.0)
+            for side in (1.01, 0.99):
+                ki = b * (kp + 1) / (side * sig)
+                m = float(cond.prop2_margin(jnp.asarray(M), b, kp, ki))
+                np.testing.assert_allclose(m, b * (kp + 1) / ki - sig, rtol=1e-12, atol=1e-12 * sig)
+                assert (m >= 0) == (side > 1)
+                # with scalar gains, (24) is (21 a-d) exactly
+                I = np.eye(n)
+                assert bool(prop2_analytic(M, b * I, kp * I, ki * I)) == (side > 1)

@@ -1,0 +1,62 @@
+"""Scale-out on Dask: a loopback LocalCluster gives the local numbers exactly, and resumes
+from the same chunk files."""
+
+import shutil
+
+import numpy as np
+import pytest
+
+distributed = pytest.importorskip("distributed")
+
+import kdm_sweep  # noqa: E402
+from kdm_sweep.checkpoint import ChunkStore  # noqa: E402
+from kdm_sweep.distributed import DaskExecutor, client_for  # noqa: E402
+from kdm_sweep.sweep import Plan  # noqa: E402
+
+from helpers import small_paper  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def client():
+    c = client_for(workers=2)
+    yield c
+    cluster = c.cluster
+    c.close()
+    cluster.close()
+
+
+def _same(a, b):
+    assert a.variables.keys() == b.variables.keys()
+    for k in a.variables:
+        assert np.array_equal(a.variables[k].data, b.variables[k].data), k
+
+
+def test_local_cluster_matches_local_run_and_resumes(client, tmp_path):
+    text = small_paper(theta1="[-0.4, 0.1, 0.5]", theta2="[0.2, -0.3]").replace(
+        "[frequency]", "[run]\nchunk_size = 4\n\n[frequency]")
+    cfg = kdm_sweep.parse_sweep(text)
+    sha = Plan(cfg).sha256
+    local_store = ChunkStore(tmp_path / "local", sha, cfg.chunk_size, resume=False)
+    local = kdm_sweep.run_sweep(cfg, progress=False, store=local_store)
+    remote = kdm_sweep.run_sweep(cfg, progress=False, executor=DaskExecutor(client))
+    _same(local, remote)
+    # resume on the cluster from half of the local chunk files
+    half = tmp_path / "half"
+    half.mkdir()
+    files = sorted(local_store.dir.glob("*.npz"))
+    for f in files[::2] + [local_store.dir / "manifest.json"]:
+        shutil.copy(f, half / f.name)
+    store = ChunkStore(half, sha, cfg.chunk_size, resume=True)
+    resumed = kdm_sweep.run_sweep(cfg, progress=False, store=store, executor=DaskExecutor(client))
+    _same(local, resumed)
+    assert store.count() == len(files)
+
+
+def test_cli_workers_flag(tmp_path, capsys):
+    from kdm_sweep.cli import main
+
+    s = tmp_path / "s.toml"
+    s.write_text(small_paper(theta1="[0.1]", theta2="[0.2]"))
+    assert main(["run", str(s), "-o", str(tmp_path / "o.h5"), "--quiet", "--workers", "1"]) == 0
+    assert (tmp_path / "o.h5").exists()
+    assert main(["run", str(s), "-o", str(tmp_path / "p.h5"), "--quiet", "--workers", "0"]) == 2
