@@ -55,7 +55,7 @@ def property1(poles, residue0, markov, index, tol=DEFAULT_TOL):
     ``poles``: the finite poles other than the PI pole ``s = 0``.
     """
     scale = jnp.maximum(1.0, jnp.max(jnp.abs(poles)))
-    poles_ok = jnp.all(jnp.real(poles) < tol * scale)  # none on the axis but s = 0
+    poles_ok = jnp.all(jnp.real(poles) < -tol * scale)  # none on the axis but s = 0
     return poles_ok & hermitian_psd(residue0, tol) & hermitian_psd(markov, tol) & (index >= -tol)
 
 

@@ -55,7 +55,9 @@ def test_assumption1_full_rank_and_rank_deficient():
         assert bool(assumption1(J, np.eye(6)))
         # a generic J: every selection keeps rank n
         for S in all_selections(n):
-            assert bool(assumption1(J, S)) == (np_full_rank(J) and np_full_rank(S @ J)) is True
+            expected = bool(np_full_rank(J) and np_full_rank(S @ J))
+            assert expected
+            assert bool(assumption1(J, S)) == expected
         # rank deficient: last column a combination of the others
         Jd = J.copy()
         Jd[:, -1] = Jd[:, :-1] @ rng.standard_normal(n - 1)
@@ -69,11 +71,12 @@ def test_assumption1_selection_of_zero_rows():
     rng = np.random.default_rng(SEED + 1)
     J = rng.standard_normal((6, 4))
     J[:2] = 0.0
-    for S in all_selections(4):
-        expected = np_full_rank(J) and np_full_rank(S @ J)
+    for S in all_selections(4)[:-1]:  # the C(6, 4) rank-4 selections
+        expected = bool(np_full_rank(J) and np_full_rank(S @ J))
         assert bool(assumption1(J, S)) == expected
         picks_zero_row = S[0, 0] == 1 or S[1, 1] == 1
-        assert expected == (not picks_zero_row)  # 4 of the 4 non-zero rows are needed
+        assert expected == (not picks_zero_row)  # all 4 non-zero rows are needed
+    assert bool(assumption1(J, np.eye(6)))
     # n = 3, J with only linear rows: any selection containing a moment is rank deficient
     J3 = np.vstack([rng.standard_normal((3, 3)), np.zeros((3, 3))])
     assert bool(assumption1(J3, sel(("fx", "fy", "fz"))))

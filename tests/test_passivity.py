@@ -7,14 +7,13 @@ built here, and the closed form (24) of Prop. 2, approached from both sides.
 About ``ispassive`` and the PI pole at s = 0: the realizations below have n
 integrator states (eigenvalue 0 of A). The KYP LMI (P ⪰ 0, non-strict) still
 characterises positive realness of a system with a simple pole at 0 and a PSD
-residue, and cvxopt solves it for the cases used here (non-diagonal M). When
-cvxopt reports the problem as ill-conditioned (it raises ValueError, seen for
-diagonal M whose repeated structure makes the SDP degenerate), we retry once
-with every pole moved left by 1e-9 (A - 1e-9 I): that moves the passivity
-boundary by O(1e-9), far below the 1 % margins the cases are built with.
+residue, and cvxopt solves it for most cases used here. When cvxopt reports the
+problem as ill-conditioned (python-control raises ValueError; seen for the
+n = 4 fulcrum case, for diagonal M and for n = 1), we retry once with every pole
+moved left by 1e-9 (A - 1e-9 I): that moves the passivity boundary by O(1e-9),
+far below the >= 0.1 % margins the cases are built with. For n = 1 even that
+fails, so the Y_tau oracle there is the NumPy ν curve only.
 """
-
-import itertools
 
 import jax
 import jax.numpy as jnp
@@ -225,7 +224,8 @@ def test_selection_residue_makes_lambda_min_grow_like_one_over_omega():
         lam_min = np.linalg.eigvalsh(np_Yw(1j * w, J, M, B, Kp, Ki, S) + np_Yw(1j * w, J, M, B, Kp, Ki, S).conj().T)[0]
         assert abs(lam_min * w / -c - 1) < 1e-3
     idx, _, _ = force_passivity(J, M, B, Kp, Ki, S, jnp.asarray(np.logspace(-6, -4, 8)))
-    assert float(idx) < -0.5  # scale-free ν saturates towards -1... not towards -∞
+    # scale free: H ≈ (K0 - K0^T)/(jω) has eigenvalues ±σ/ω, so ν -> -1 (not -∞)
+    assert -1.0 <= float(idx) < -0.5
 
 
 # ------------------------------------------------------------------ verdict vs python-control
@@ -285,7 +285,7 @@ def test_prop2_closed_form_both_sides(k, side):
     expected = side > 1
     assert (nu_ref.min() >= -1e-9) == expected
     assert bool(ok) == expected
-    if n > 1:
+    if n > 1:  # cvxopt fails on the n = 1 LMI (see the module docstring)
         assert ispassive(ss_Ytau(M, B, Kp, Ki)) == expected
     # the same through Y_w with S = I (Prop. 3, C1 trivially true)
     J = np.random.default_rng(SEED + 5).standard_normal((6, n))

@@ -115,3 +115,15 @@ def test_tip_at_fulcrum_masks_the_force_selection():
     res = _run(small_paper(d4="[0.0]", theta1="[0.1]", theta2="[0.2]"))
     a1 = res.variables["assumption1"].data[0, 0, 0]
     assert list(a1) == [0, 1]
+
+
+@pytest.mark.parametrize("d4, defined", [(1e-6, True), (1e-11, False)])
+def test_assumption1_threshold_near_the_tip_singularity(d4, defined):
+    # fx,fy,fz at the tip: the theta1/theta2 force rows scale with d4 -> sigma ratio ~ d4
+    res = _run(small_paper(d4=f"[{d4!r}]", theta1="[0.1]", theta2="[0.2]"))
+    a1 = res.variables["assumption1"].data[0, 0, 0]
+    assert bool(a1[0]) is defined and bool(a1[1])
+    v = res.variables["passivity_index"]
+    assert bool(v.mask[0, 0, 0, 0, 0, 0, 0]) is (not defined)
+    assert np.all(np.isfinite(v.data[~v.mask]))
+    assert np.all(np.isfinite(res.variables["spectral_abscissa"].data[~res.variables["spectral_abscissa"].mask]))
