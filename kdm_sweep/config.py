@@ -21,7 +21,12 @@ from .robots import MC2E, DHRow, Link, OneDof, Robot, Serial
 SCHEMA_VERSION = 1
 COMPONENTS = ("fx", "fy", "fz", "mx", "my", "mz")
 IDENTITY_LABEL = ",".join(COMPONENTS)
-CONTROLLER_KINDS = ("force", "joint_torque")
+CONTROLLER_KINDS = ("force", "joint_torque", "velocity", "damping_force", "damping_velocity")
+CONTROLLER_KEYS = {
+    "force": (), "joint_torque": (), "velocity": (),
+    "damping_force": ("dissipation", "damper", "damper_reduced"),
+    "damping_velocity": ("inverse_damping", "a", "A"),
+}
 GAIN_AXES = ("kp", "ki", "b")
 
 
@@ -54,6 +59,7 @@ class SweepConfig:
     rotational_damping: float = 0.0
     omega: np.ndarray | None = None
     chunk_size: int = 2048
+    controller: tuple = ()  # kind-specific parameters, as (key, value) pairs
     extras: dict = field(default_factory=dict)
 
     @property
@@ -276,6 +282,38 @@ def _robot(table: dict) -> tuple[Robot, str]:
     return Serial(**common, **kw), model
 
 
+def _controller_params(ctrl: dict, kind: str, n: int) -> tuple:
+    """Parameters of the damping controllers (§VI), validated.
+
+    damping_force: ``dissipation`` "eq40" (𝒟 = D J J̃^-1, ``damper`` = D: a scalar d for
+    d·I6 or 6 diagonal values, default 100) or "eq43" (𝒟 = R^T D̃, ``damper_reduced`` = d̃
+    for D̃ = d̃ I_n, default 100). damping_velocity: ``inverse_damping`` "eq48"
+    (𝒟_-1 = J̃ A J^T with ``A`` an n x n matrix, or the practical choice (50)
+    A = a Kp^-1 with ``a``, default 0.01) or "selection" (the naive 𝒟_-1 = a R).
+    """
+    out = {}
+    if kind == "damping_force":
+        out["dissipation"] = _string(ctrl.get("dissipation", "eq40"), "controller.dissipation", ("eq40", "eq43"))
+        d = ctrl.get("damper", 100.0)
+        if isinstance(d, list):
+            out["damper"] = _vector(d, "controller.damper", 6, positive=True)
+        else:
+            out["damper"] = np.full(6, _number(d, "controller.damper", positive=True))
+        out["damper_reduced"] = _number(ctrl.get("damper_reduced", 100.0), "controller.damper_reduced", positive=True)
+    elif kind == "damping_velocity":
+        out["inverse_damping"] = _string(ctrl.get("inverse_damping", "eq48"), "controller.inverse_damping",
+                                         ("eq48", "selection"))
+        out["a"] = _number(ctrl.get("a", 0.01), "controller.a", positive=True)
+        if "A" in ctrl:
+            if out["inverse_damping"] != "eq48":
+                raise ConfigError("controller.A", "goes with inverse_damping = \"eq48\"")
+            A = _matrix(ctrl["A"], "controller.A", n)
+            if abs(np.linalg.det(A)) <= 1e-12 * max(1.0, np.abs(A).max()) ** n:
+                raise ConfigError("controller.A", "must have rank n (48)")
+            out["A"] = A
+    return tuple(sorted(out.items()))
+
+
 # --------------------------------------------------------------------------- top level
 def parse_sweep(text: str, source: str = "<sweep>") -> SweepConfig:
     """Validate the TOML text of a sweep file into a :class:`SweepConfig`."""
@@ -307,8 +345,10 @@ def parse_sweep(text: str, source: str = "<sweep>") -> SweepConfig:
     frame = _string(expr.get("frame", "base"), "expression.frame", ("base", "tool"))
 
     ctrl = doc["controller"]
-    _keys(ctrl, "controller", ("kind",), ("kind",))
+    _keys(ctrl, "controller", ("kind",) + tuple(k for v in CONTROLLER_KEYS.values() for k in v), ("kind",))
     kind = _string(ctrl["kind"], "controller.kind", CONTROLLER_KINDS)
+    _keys(ctrl, "controller", ("kind",) + CONTROLLER_KEYS[kind])
+    ctrl_params = _controller_params(ctrl, kind, robot.n)
 
     axes = doc["axes"]
     allowed_axes = tuple(robot.active) + GAIN_AXES + ("contact", "stiffness")
@@ -328,8 +368,6 @@ def parse_sweep(text: str, source: str = "<sweep>") -> SweepConfig:
         missing = "stiffness" if "contact" in axes else "contact"
         raise ConfigError(f"axes.{missing}", "contact and stiffness go together (omit both to skip the closed loop)")
     if "contact" in axes:
-        if kind != "force":
-            raise ConfigError("axes.contact", f"the closed loop is defined for controller.kind = 'force', not '{kind}'")
         contact = axis_values(axes["contact"], "axes.contact")
         stiffness = axis_values(axes["stiffness"], "axes.stiffness", positive=True)
 
@@ -383,7 +421,7 @@ def parse_sweep(text: str, source: str = "<sweep>") -> SweepConfig:
     return SweepConfig(name=name, text=text, robot=robot, model=model, point=point, frame=frame,
                        kind=kind, joint_axes=tuple(joint_axes), gains=tuple(gains),
                        selections=selections, contact=contact, stiffness=stiffness,
-                       omega=omega, chunk_size=chunk, **env_vals)
+                       omega=omega, chunk_size=chunk, controller=ctrl_params, **env_vals)
 
 
 def load_sweep(path) -> SweepConfig:

@@ -81,3 +81,29 @@ def joint_torque_passivity(M, B, Kp, Ki, omega, tol=DEFAULT_TOL):
     ok = property1(adm.finite_poles(M, B), adm.joint_torque_residue0(B, Ki),
                    adm.joint_torque_markov(M, Kp), idx, tol)
     return idx, w, ok
+
+
+def _verdict(Y_of_s, poles, residue0, markov, omega, tol):
+    nu = nu_curve(Y_of_s, omega)
+    idx, w = grid_index(nu, omega)
+    return idx, w, property1(poles, residue0, markov, idx, tol)
+
+
+def velocity_passivity(J, M, B, Kp, Ki, omega, tol=DEFAULT_TOL):
+    """``(index, ω, passive)`` of ``Y_v`` (16); no pole at s = 0 (Prop. 1: always passive)."""
+    return _verdict(lambda s: adm.velocity_admittance(s, J, M, B, Kp, Ki), adm.velocity_poles(M, B, Kp, Ki),
+                    jnp.zeros((6, 6)), adm.velocity_markov(J, M), omega, tol)
+
+
+def damping_force_passivity(J, M, B, Kp, Ki, P, omega, tol=DEFAULT_TOL):
+    """``(index, ω, passive)`` of ``Y_D`` (38), ``P = J^T 𝒟 J̃``."""
+    return _verdict(lambda s: adm.damping_force_admittance(s, J, M, B, Kp, Ki, P),
+                    adm.damping_force_poles(M, B, Kp, Ki, P), jnp.zeros((6, 6)),
+                    adm.damping_force_markov(J, M, Kp), omega, tol)
+
+
+def damping_velocity_passivity(J, M, B, Kp, Ki, W, omega, tol=DEFAULT_TOL):
+    """``(index, ω, passive)`` of (47), ``W = J̃^-1 𝒟_-1``."""
+    return _verdict(lambda s: adm.damping_velocity_admittance(s, J, M, B, Kp, Ki, W),
+                    adm.velocity_poles(M, B, Kp, Ki), jnp.zeros((6, 6)),
+                    adm.damping_velocity_markov(J, M, Kp, W), omega, tol)

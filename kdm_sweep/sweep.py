@@ -31,6 +31,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import admittance as adm
 from . import closed_loop as cl
 from . import conditions as cond
 from . import passivity as pas
@@ -198,8 +199,15 @@ class Plan:
             def passivity(kin, g, S):
                 J, M = kin[0], kin[1]
                 Kp, Ki, B = _gain_matrices(g, n)
-                if cfg.kind == "joint_torque":
+                kind, extra = cfg.kind, self._extra(J, S, Kp)
+                if kind == "joint_torque":
                     return pas.joint_torque_passivity(M, B, Kp, Ki, om)
+                if kind == "velocity":
+                    return pas.velocity_passivity(J, M, B, Kp, Ki, om)
+                if kind == "damping_force":
+                    return pas.damping_force_passivity(J, M, B, Kp, Ki, extra, om)
+                if kind == "damping_velocity":
+                    return pas.damping_velocity_passivity(J, M, B, Kp, Ki, extra, om)
                 return pas.force_passivity(J, M, B, Kp, Ki, S, om)
             return passivity
         if stage == "closed_loop":
@@ -209,11 +217,34 @@ class Plan:
                 J, M, R = kin[0], kin[1], kin[2]
                 Kp, Ki, B = _gain_matrices(g, n)
                 Ke = cl.environment_matrix(k, cfg.rotational_stiffness)
-                A = cl.force_state_matrix(J, M, B, Kp, Ki, S, R[ci], Ke, De)
+                kind, extra, r = cfg.kind, self._extra(J, S, Kp), R[ci]
+                if kind == "velocity":
+                    A = cl.velocity_state_matrix(J, M, B, Kp, Ki, r, Ke, De)
+                elif kind == "damping_force":
+                    A = cl.damping_force_state_matrix(J, M, B, Kp, Ki, extra, r, Ke, De)
+                elif kind == "damping_velocity":
+                    A = cl.damping_velocity_state_matrix(J, M, B, Kp, Ki, extra, r, Ke, De)
+                else:  # force; joint_torque measures J^T w_e, i.e. S = I
+                    S_eff = jnp.eye(6) if kind == "joint_torque" else S
+                    A = cl.force_state_matrix(J, M, B, Kp, Ki, S_eff, r, Ke, De)
                 alpha, lam = cl.spectral_abscissa(A)
                 return alpha, cl.stability_class(alpha, lam)
             return closed
         raise KeyError(stage)
+
+    def _extra(self, J, S, Kp):
+        """``P = J^T 𝒟 J̃`` (damping_force) or ``W = J̃^-1 𝒟_-1`` (damping_velocity)."""
+        p = dict(self.cfg.controller)
+        if self.cfg.kind == "damping_force":
+            if p["dissipation"] == "eq40":
+                return adm.damping_matrix_eq40(J, jnp.diag(jnp.asarray(p["damper"])))
+            return adm.damping_matrix_eq43(J, S, p["damper_reduced"])
+        if self.cfg.kind == "damping_velocity":
+            if p["inverse_damping"] == "selection":  # 𝒟_-1 = a R: W = a J̃^-1 R = a pinv(S J)
+                return p["a"] * jnp.linalg.pinv(S @ J)
+            A = jnp.asarray(p["A"]) if "A" in p else p["a"] * jnp.linalg.inv(Kp)  # (48), (50)
+            return adm.inverse_damping_eq48(J, A)
+        return None
 
     def jitted(self, stage: str) -> Callable:
         if stage not in self._jit:
