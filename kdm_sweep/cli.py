@@ -36,10 +36,23 @@ def _parser():
     a.add_argument("result")
     a.add_argument("-o", "--output", required=True)
     v = sub.add_parser("validate", help="check the paper's Propositions against the numbers")
-    v.add_argument("prop", choices=["prop2"])
+    v.add_argument("prop", choices=["prop2", "prop3", "prop4", "prop5"])
     v.add_argument("--json", action="store_true")
     v.add_argument("--full", action="store_true", help="full size (default: the reduced CI size)")
+    fs = sub.add_parser("find-selections", help="search expression points and frames for selections S != I with S J = J")
+    fs.add_argument("sweep")
+    fs.add_argument("--points", type=int, default=8, help="distances sampled along the instrument/tool line")
     return p
+
+
+def cmd_find(args):
+    from . import finder
+    from .config import load_sweep
+
+    cfg = load_sweep(args.sweep)
+    found, near = finder.scan_selections_for_config(cfg, n_line=args.points)
+    print(finder.format_report(found, near))
+    return EXIT_OK
 
 
 def _provenance(cfg):
@@ -189,11 +202,9 @@ def cmd_atlas(args):
 def cmd_validate(args):
     from . import validate as val
 
-    if args.prop == "prop2":
-        rep = val.validate_prop2(**({"n_inertias": 32, "n_gain": 12} if args.full else {}))
-        print(val.to_json(rep) if args.json else val.format_prop2(rep))
-        return EXIT_OK if rep.ok else EXIT_FAIL
-    raise InputError(f"unknown proposition {args.prop}")  # pragma: no cover - argparse guards
+    rep = val.run(args.prop, full=args.full)
+    print(val.to_json(rep) if args.json else val.format_report(rep))
+    return EXIT_OK if rep.ok else EXIT_FAIL
 
 
 def enable_compilation_cache():
@@ -230,7 +241,8 @@ def main(argv=None) -> int:
     from .store import ResultFileError
 
     try:
-        return {"run": cmd_run, "info": cmd_info, "atlas": cmd_atlas, "validate": cmd_validate}[args.cmd](args)
+        return {"run": cmd_run, "info": cmd_info, "atlas": cmd_atlas, "validate": cmd_validate,
+                "find-selections": cmd_find}[args.cmd](args)
     except (ConfigError, ResultFileError, InputError, CheckpointError) as e:
         print(f"kdm-sweep: error: {e}", file=sys.stderr)
         return EXIT_INPUT

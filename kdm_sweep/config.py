@@ -164,7 +164,8 @@ def axis_values(spec, path, positive=False) -> np.ndarray:
 
 def selection_label(components) -> str:
     """Canonical label: comma-joined names in the order fx fy fz mx my mz."""
-    return ",".join(c for c in COMPONENTS if c in set(components))
+    chosen = set(components)
+    return ",".join(c for c in COMPONENTS if c in chosen)
 
 
 def all_selections(n: int) -> tuple[str, ...]:

@@ -61,7 +61,8 @@ class Robot:
         return self._tool_pose_full(self._full_q(q))
 
     def line_direction(self, q):
-        """Unit vector of the instrument/contact line at ``q`` (base axes)."""
+        """Unit vector of the instrument/contact line at ``q``, pointing from the handle
+        side to the tip (mc2e: ``u``), base axes."""
         raise NotImplementedError  # pragma: no cover - abstract
 
     def contact_point(self, q, c):
@@ -223,7 +224,7 @@ class OneDof(Robot):
         return self.sensor_offset * self._d(qf[0]), rot_z(qf[0])
 
     def line_direction(self, q):
-        return -self._d(self._full_q(q)[0])  # "towards the handle" = back towards O
+        return self._d(self._full_q(q)[0])  # O -> O_s: a distance from the tip goes back towards O
 
     def contact_point(self, q, c):
         return c * self._d(self._full_q(q)[0])
@@ -298,7 +299,7 @@ class Serial(Robot):
         return p + R @ jnp.asarray(self.tool_translation, dtype=dt), R @ rot_z(y) @ rot_y(pch) @ rot_x(r)
 
     def line_direction(self, q):
-        return -self.tool_pose(q)[1][:, 2]
+        return self.tool_pose(q)[1][:, 2]
 
     def contact_point(self, q, c):
         p, R = self.tool_pose(q)

@@ -65,3 +65,18 @@ def test_validate_prop2_json(capsys):
     assert rep["ok"] and rep["cases"] == sum(c.values())
     assert c["numeric_passive__analytic_passive"] > 0 and c["numeric_not__analytic_not"] > 0
     assert rep["max_disagreement_distance"] <= rep["band"]
+
+
+def test_find_selections_command(capsys):
+    from helpers import ROOT
+
+    assert main(["find-selections", str(ROOT / "sweeps" / "mc2e_n4_fulcrum.toml"), "--points", "3"]) == 0
+    out = capsys.readouterr().out
+    line = next(l for l in out.splitlines() if "fz,mx,my,mz" in l)
+    assert line.split()[:3] == ["fulcrum", "tool", "fz,mx,my,mz"]
+
+
+@pytest.mark.parametrize("prop", ["prop3", "prop5"])
+def test_validate_commands_exit_0(prop, capsys):
+    assert main(["validate", prop]) == 0
+    assert "PASS" in capsys.readouterr().out
