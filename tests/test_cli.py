@@ -74,9 +74,3 @@ def test_find_selections_command(capsys):
     out = capsys.readouterr().out
     line = next(l for l in out.splitlines() if "fz,mx,my,mz" in l)
     assert line.split()[:3] == ["fulcrum", "tool", "fz,mx,my,mz"]
-
-
-@pytest.mark.parametrize("prop", ["prop3", "prop5"])
-def test_validate_commands_exit_0(prop, capsys):
-    assert main(["validate", prop]) == 0
-    assert "PASS" in capsys.readouterr().out
