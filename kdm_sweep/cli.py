@@ -137,6 +137,10 @@ def _run_locked(args, cfg, out, parts, executor, t0):
             print(f"kdm-sweep: interrupted; {store.count()} finished chunks kept in {parts}. "
                   f"Resume with: kdm-sweep run {args.sweep} -o {out} --resume", file=sys.stderr)
             return 130
+        if any(v for _, v in cfg.atlas):
+            from .extras import add_extras
+
+            add_extras(cfg, res, dict(cfg.atlas))
         write_result(res, out, _provenance(cfg))
         store.remove()
     note = f" (resumed from {resumed} chunks)" if resumed else ""

@@ -60,6 +60,7 @@ class SweepConfig:
     omega: np.ndarray | None = None
     chunk_size: int = 2048
     controller: tuple = ()  # kind-specific parameters, as (key, value) pairs
+    atlas: tuple = ()  # extras for the atlas (kdm_sweep.extras), as (key, bool) pairs
     extras: dict = field(default_factory=dict)
 
     @property
@@ -323,7 +324,7 @@ def parse_sweep(text: str, source: str = "<sweep>") -> SweepConfig:
     except tomllib.TOMLDecodeError as e:
         raise ConfigError("", f"{source}: malformed TOML: {e}") from None
     _keys(doc, "", ("schema", "name", "robot", "expression", "controller", "axes",
-                    "environment", "selection", "frequency", "run"), ("schema", "robot", "controller", "axes"))
+                    "environment", "selection", "frequency", "run", "atlas"), ("schema", "robot", "controller", "axes"))
     schema = doc["schema"]
     if isinstance(schema, bool) or not isinstance(schema, int):
         raise ConfigError("schema", "must be an integer")
@@ -419,7 +420,19 @@ def parse_sweep(text: str, source: str = "<sweep>") -> SweepConfig:
     if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
         raise ConfigError("run.chunk_size", "must be a positive integer")
 
-    return SweepConfig(name=name, text=text, robot=robot, model=model, point=point, frame=frame,
+    at = doc.get("atlas", {})
+    flags = ("frequency_plots", "prop2_plane", "finder", "experiments")
+    _keys(at, "atlas", flags)
+    atlas = []
+    for k in flags:
+        v = at.get(k, False)
+        if not isinstance(v, bool):
+            raise ConfigError(f"atlas.{k}", "must be true or false")
+        atlas.append((k, v))
+    if dict(atlas)["frequency_plots"] and omega is None:
+        raise ConfigError("atlas.frequency_plots", "needs [frequency]")
+
+    return SweepConfig(atlas=tuple(atlas), name=name, text=text, robot=robot, model=model, point=point, frame=frame,
                        kind=kind, joint_axes=tuple(joint_axes), gains=tuple(gains),
                        selections=selections, contact=contact, stiffness=stiffness,
                        omega=omega, chunk_size=chunk, controller=ctrl_params, **env_vals)

@@ -123,7 +123,8 @@ def _prop2_numeric(Ms, Kp, Ki, B, omega=OMEGA):
     return _vmap(k, Ms, Kp, Ki, B)
 
 
-def validate_prop2(n_inertias=8, n_gain=6, n=3, seed=0, probe_deltas=(1e-2, 1e-4, 1e-8)) -> Report:
+def validate_prop2(n_inertias=8, n_gain=6, n=3, seed=0, probe_deltas=(1e-2, 1e-4, 1e-8),
+                   return_cases=False) -> Report:
     """Prop. 2 numeric vs analytic; see the module docstring."""
     rng = np.random.default_rng(seed)
     Ms = np.concatenate([random_spd(rng, n, n_inertias), mc2e_inertias(3, n=n)[:: max(1, 27 // n_inertias)]])
@@ -195,12 +196,15 @@ def validate_prop2(n_inertias=8, n_gain=6, n=3, seed=0, probe_deltas=(1e-2, 1e-4
     maxd = float(dist[dis].max()) if dis.any() else 0.0
     if nonscalar_dis.any():
         maxd = float("inf")
+    extra = {"probes": probe_rows}
+    if return_cases:  # the scalar cases, for the atlas's gain plane
+        extra["cases"] = {"sigma_max": smax, "ratio": margin + smax, "numeric": num, "analytic": ana}
     return Report(
         name="prop2", cases=int(num_all.size), confusion=_confusion(num_all, ana_all),
         tables={"numeric Property 1 on Y_tau vs (21 a-d)": _confusion(num_all, ana_all),
                 "numeric vs closed form (24), scalar gains": _confusion(num, closed)},
         disagreements=int(dis.sum() + nonscalar_dis.sum()), max_disagreement_distance=maxd,
-        notes=notes, counterexamples=counter, extra={"probes": probe_rows})
+        notes=notes, counterexamples=counter, extra=extra)
 
 
 # --------------------------------------------------------------------------- prop3

@@ -51,7 +51,7 @@ ROBOT3 = MC2E(active=JOINTS3, frozen=(("theta3", 0.0),))
 L = 0.35
 Q_PAPER = (0.2, -0.1, 0.08)
 CONFIGS = [Q_PAPER, (-0.5, 0.4, 0.12), (0.6, 0.3, 0.03)]
-LABELS = ["fx,fy,fz", "fz,mx,my", "fx,my,mz", "fy,fz,mx"]
+LABELS = ["fx,fy,fz", "fz,mx,my", "fx,mx,mz", "fy,fz,my"]
 OMEGA = np.logspace(-3, 4, 256)
 S_POINTS = np.r_[1j * np.array([1e-2, 0.3, 7.0, 150.0, 3e3]), 0.4 + 2.0j, -0.05 + 11.0j]
 
@@ -443,8 +443,8 @@ CL_CASES = [
     (Q_PAPER, "fx,fy,fz", L, 1e3, 0.0, 0.0, 0.0),
     (Q_PAPER, "fx,fy,fz", "fulcrum", 1e3, 0.5, 0.0, 0.0),
     (Q_PAPER, "fz,mx,my", 0.2, 1e4, 2.0, 20.0, 0.1),
-    ((-0.5, 0.4, 0.12), "fx,my,mz", 0.05, 2e3, 0.0, 5.0, 0.0),
-    ((-0.5, 0.4, 0.12), "fy,fz,mx", L, 1e3, 1.0, 3.0, 0.05),
+    ((-0.5, 0.4, 0.12), "fx,mx,mz", 0.05, 2e3, 0.0, 5.0, 0.0),
+    ((-0.5, 0.4, 0.12), "fy,fz,my", L, 1e3, 1.0, 3.0, 0.05),
     ((0.6, 0.3, 0.03), "fx,fy,fz", "fulcrum", 5e3, 0.0, 10.0, 0.0),
     ((0.6, 0.3, 0.03), "fz,mx,my", 0.3, 1e3, 0.3, 0.0, 0.2),
 ]
@@ -573,15 +573,19 @@ def test_damping_force_passive_under_prop4(q):
     B, Kp, Ki = scalar_gains(3)
     sig = np.linalg.svd(M, compute_uv=False)[0]
     assert 50 * 1.6 / 1.0 - sig > 0  # (24)
-    Ps = [("eq40 diag", adm.damping_matrix_eq40(J, np.diag([100.0] * 6))),
-          ("eq40 SPD", adm.damping_matrix_eq40(J, 20 * spd(rng, 6)))]
-    Ps += [(f"eq43 {lab}", adm.damping_matrix_eq43(J, sel(lab), 100.0)) for lab in LABELS]
-    for name, P in Ps:
+    R3 = reduction("fx,fy,fz")
+    D_spd = 20 * spd(rng, 6)
+    Ps = [("eq40 diag", adm.damping_matrix_eq40(J, np.diag([100.0] * 6)), dcal_eq40(np.diag([100.0] * 6), J, R3), R3),
+          ("eq40 SPD", adm.damping_matrix_eq40(J, D_spd), dcal_eq40(D_spd, J, R3), R3)]
+    Ps += [(f"eq43 {lab}", adm.damping_matrix_eq43(J, sel(lab), 100.0), dcal_eq43(100.0 * np.eye(3), reduction(lab)),
+            reduction(lab)) for lab in LABELS]
+    for name, P, Dcal, R in Ps:
         P = np.asarray(P)
         assert np.linalg.eigvalsh(0.5 * (P + P.T))[0] > 0  # Prop. 4, 2)
         idx, _, ok = _verdict("damping_force", J, M, B, Kp, Ki, P)
         assert bool(ok), name
-        assert abs(float(idx) - nu_min(lambda s: np.asarray(adm.damping_force_admittance(s, J, M, B, Kp, Ki, P)), OMEGA[::8])) < 1.0
+        ref = nu_min(lambda s: YD_paper(s, J, M, B, Kp, Ki, Dcal, R), OMEGA)
+        assert ref >= -1e-9 and abs(float(idx) - ref) < 1e-8, name
     # a sample against python-control, with the literal 𝒟
     R = reduction("fz,mx,my")
     assert ispassive(ss_damping_force(J, M, B, Kp, Ki, dcal_eq40(np.diag([100.0] * 6), J, R), R))
@@ -729,7 +733,7 @@ def _oracle_for_point(ctrl, q, label, contact):
     R, S = reduction(label), sel(label)
     identity = label == IDENTITY
     if ctrl == "velocity":
-        Y = ss_damping_velocity_W(J, M, B, Kp, Ki, np.zeros((3, 6)))  # = Fig. 2 with E = I
+        Y = ss_velocity(J, M, B, Kp, Ki, reduction("fx,fy,fz"))  # the selection cancels (15)
     elif ctrl == "damping_force_eq40":
         Y = ss_damping_force(J, M, B, Kp, Ki, 100.0 * J @ np.linalg.pinv(J), np.eye(6)) if identity else \
             ss_damping_force(J, M, B, Kp, Ki, dcal_eq40(100.0 * np.eye(6), J, R), R)
