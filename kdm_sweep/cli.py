@@ -39,10 +39,24 @@ def _parser():
     v.add_argument("prop", choices=["prop2", "prop3", "prop4", "prop5"])
     v.add_argument("--json", action="store_true")
     v.add_argument("--full", action="store_true", help="full size (default: the reduced CI size)")
+    bn = sub.add_parser("bench", help="workloads W1/W2 against NumPy and python-control (SPEC §10)")
+    bn.add_argument("--json", action="store_true")
+    bn.add_argument("--reduced", action="store_true", help="a small size (CI): checks agreement, not speed")
+    bn.add_argument("--scale", type=int, default=1, help="multiply the configurations (16: the scale test)")
     fs = sub.add_parser("find-selections", help="search expression points and frames for selections S != I with S J = J")
     fs.add_argument("sweep")
     fs.add_argument("--points", type=int, default=8, help="distances sampled along the instrument/tool line")
     return p
+
+
+def cmd_bench(args):
+    from . import bench
+
+    if args.scale < 1:
+        raise InputError("--scale: must be >= 1")
+    res = bench.run_bench(reduced=args.reduced, scale=args.scale)
+    print(bench.to_json(res) if args.json else bench.format_bench(res))
+    return EXIT_OK if res["agree"] else EXIT_FAIL
 
 
 def cmd_find(args):
@@ -246,7 +260,7 @@ def main(argv=None) -> int:
 
     try:
         return {"run": cmd_run, "info": cmd_info, "atlas": cmd_atlas, "validate": cmd_validate,
-                "find-selections": cmd_find}[args.cmd](args)
+                "find-selections": cmd_find, "bench": cmd_bench}[args.cmd](args)
     except (ConfigError, ResultFileError, InputError, CheckpointError) as e:
         print(f"kdm-sweep: error: {e}", file=sys.stderr)
         return EXIT_INPUT

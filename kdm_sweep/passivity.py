@@ -107,3 +107,29 @@ def damping_velocity_passivity(J, M, B, Kp, Ki, W, omega, tol=DEFAULT_TOL):
     return _verdict(lambda s: adm.damping_velocity_admittance(s, J, M, B, Kp, Ki, W),
                     adm.velocity_poles(M, B, Kp, Ki), jnp.zeros((6, 6)),
                     adm.damping_velocity_markov(J, M, Kp, W), omega, tol)
+
+
+def force_modal_factors(J, M, B, Kp, Ki, S):
+    """Modal form of ``Y_w`` (32) for fast frequency sweeps.
+
+    With ``B = L L^T`` and ``L^-1 M L^-T = W Λ W^T``, ``V = L^-T W``:
+    ``(jωM + B)^-1 = V diag(1 / (1 + jωλ)) V^T``, so
+    ``Y_w(jω) = U diag(1 / (1 + jωλ)) (P0 + P1 / (jω))`` with ``U = J V``,
+    ``P0 = V^T (J^T + Kp J^T S)``, ``P1 = V^T Ki J^T S``. No solve per frequency.
+    """
+    L = jnp.linalg.cholesky(B)
+    Linv = jnp.linalg.inv(L)
+    lam, W = jnp.linalg.eigh(Linv @ M @ Linv.T)
+    V = Linv.T @ W
+    JtS = J.T @ S
+    return lam, J @ V, V.T @ (J.T + Kp @ JtS), V.T @ (Ki @ JtS)
+
+
+def force_hermitian_modal(factors, omega):
+    """``H(ω) = Y_w(jω) + Y_w(jω)^H`` for every ω from :func:`force_modal_factors`."""
+    lam, U, P0, P1 = factors
+    s = 1j * omega[:, None]
+    d = 1.0 / (1.0 + s * lam[None, :])  # (W, n)
+    X = P0[None] + P1[None] / s[..., None]  # (W, n, 6)
+    Y = jnp.einsum("ik,wk,wkj->wij", U, d, X)
+    return hermitian_part(Y)

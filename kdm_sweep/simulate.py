@@ -48,7 +48,7 @@ Desired wrench (§VII-B): ``w_d = [f_x,d, f_y,d, f_z,d, 0, 0, 0]`` of triangular
 ``period`` (default 6 s), phase-shifted by a third of a period each (f_x starts at its
 minimum magnitude 1 N, f_y a third of the way up, f_z two thirds), so the direction
 of ``f_d`` varies; ``w_d`` switches on at t = 0 (a step from rest). The kinks of the
-signals fall on multiples of ``period / 6`` (1 s), i.e. on step boundaries.
+signals fall on multiples of ``period / 6`` (1 s by default), i.e. on step boundaries.
 Experiment 2 uses ``w_d = 0`` and the initial perturbation ``Δq(0) = perturbation ·
 (1, ..., 1)`` (rad for θ1, θ2, m for d4; default 1e-4) with the spring anchored at
 ``q0``, so that the unstable mode of B at H shows.
@@ -56,14 +56,24 @@ Experiment 2 uses ``w_d = 0`` and the initial perturbation ``Δq(0) = perturbati
 Integration: fixed-step classical RK4 with ``jax.lax.scan`` (the four stages as an
 inner scan, so the right-hand side is compiled once), default ``dt = 10 ms``: the
 fastest closed-loop pole at the paper's point (k_t = 1000 N/m) is ≈ -55 s^-1,
-``|λ dt| ≈ 0.55``, inside RK4's stability region (2.78) and, for that quickly decaying
-mode, accurate to < 1e-3 per step; the slow modes that matter (|λ| ≤ 1.6 s^-1) are
-integrated to ~1e-10 per step. For much stiffer clamps (fast poles ~ sqrt(k_t/M))
-pass a smaller ``dt``. Default ``duration`` 40 s: with k_t = 1000 N/m the divergence
-of B at H is slow (α ≈ 0.29 s^-1, nearly independent of k_t: it comes from the PI
-integral, not from the spring) and the 1e-4 perturbation reaches the ±5 saturation
+``|λ dt| ≈ 0.55``, inside RK4's stability region (2.78); against a tight-tolerance
+``solve_ivp`` of the linear loop the traces agree to ~2e-5 of their peak (1/20 of that
+at 5 ms: fourth order), the error coming from the fast modes the step of ``w_d`` at
+t = 0 excites. For much stiffer clamps (fast poles ~ sqrt(k_t/M)) pass a smaller
+``dt``. Default ``duration`` 40 s: with k_t = 1000 N/m the divergence of B at H is
+slow (α ≈ 0.29 s^-1; it grows only to ≈ 0.36 s^-1 for k_t -> ∞: it is set by the PI
+integral, not by the spring) and the 1e-4 perturbation reaches the ±5 saturation
 after ≈ 28 s; 12 s of saturated motion follow. All scenarios × models run in one
 ``jax.vmap``. Samples at ``t_k = k dt``, ``k = 0..N-1``, ``N = round(duration/dt) + 1``.
+
+What the defaults show (k_t = 1000 N/m, q0 = (0.2, -0.1, 0.08)): at P a point clamp
+exerts no moment at P, so ``S w_e = w_e`` and A and B give identical traces (Exp. 1);
+θ1, θ2 then see only the joint stiffness ``k_t d4² = 6.4 N·m/rad`` and track τ_d
+through a slow, lightly damped mode (-0.10 ± 0.34j s^-1): tens of % lag with a 6 s
+period (d4 tracks to ~1 %); a stiffer clamp tracks better. At H (Exp. 3), A tracks to
+~10 % and, by ``J^T w_d = J^T w_e`` on the spherical mechanism, the force at H is
+``-d4 / (L - d4)`` times the desired one across the instrument and equal to it along
+it, so only the transverse components are opposite (Fig. 16).
 
 Divergence figures, per scenario and model: ``growth_rate`` = least-squares slope of
 ``log ||w_e||`` over ``[t_end / 2, t_end]``, ``t_end`` the first sample where a joint
@@ -129,7 +139,8 @@ def scenario_table(instrument_length: float):
     for name in SCENARIOS:
         exp, ctrl, where = name.split("_")
         c = 0.0 if where == "P" else float(instrument_length)
-        out.append((SELECTIONS[ctrl], c, 0.0 if exp == "exp2" else 1.0, 1.0 if exp == "exp2" else 0.0))
+        exp2 = exp == "exp2"
+        out.append((SELECTIONS[ctrl], c, 0.0 if exp2 else 1.0, 1.0 if exp2 else 0.0))
     return out
 
 

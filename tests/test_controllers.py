@@ -399,8 +399,11 @@ def test_poles_against_realizations_and_characteristic_polynomials(k):
             assert sv[-1] / sv[0] < 1e-9
         # and the transfer function does blow up there: |Y(p + ε)| ~ |K|/ε
         f = lambda s: sys(s)  # noqa: E731
-        for pk in p[:2]:
-            e1, e2 = 1e-5 * max(1.0, abs(pk)), 1e-6 * max(1.0, abs(pk))
+        # (the two best-separated poles: a diagonal M gives near-double poles)
+        gaps = np.array([min(abs(pk), np.min(np.abs(np.delete(p, i) - pk))) for i, pk in enumerate(p)])
+        for i in np.argsort(-gaps / np.abs(p))[:2]:
+            pk, gap = p[i], gaps[i]
+            e1, e2 = 1e-6 * gap, 1e-7 * gap
             n1, n2 = np.linalg.norm(f(pk + e1)) * e1, np.linalg.norm(f(pk + e2)) * e2
             assert abs(n2 / n1 - 1) < 1e-2
 
@@ -427,8 +430,8 @@ def test_markov_parameters_and_zero_residue_against_limits(k):
     for markov, sys, f in cases:
         Kinf = np.asarray(markov)
         assert rel_err(Kinf, sys.C @ sys.B) < 1e-12
-        for s in (1e8, 1j * 1e8):
-            assert rel_err(Kinf, s * f(s)) < 1e-5
+        for s in (1e10, 1j * 1e10):
+            assert rel_err(Kinf, s * f(s)) < 1e-6
         scale = np.max(np.abs(f(1.0)))
         for s in (1e-8, 1j * 1e-8):
             assert np.max(np.abs(s * f(s))) < 1e-6 * scale

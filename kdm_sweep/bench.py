@@ -1,0 +1,300 @@
+"""``kdm-sweep bench``: workloads W1 and W2 of SPEC §10, kdm_sweep against its peers in
+one process.
+
+- W1: ``passivity_index`` of ``force`` control, mc2e (θ1, θ2, d4), constant
+  M = diag(1, 1, 3), B = 50 I, Kp = 0.6 I, Ki = I, tip/base, 16 × 16 × 4 configurations,
+  all 21 selections, 128 log-spaced ω in [1e-2, 1e3]: 2,752,512 Hermitian 6×6 evaluations.
+- W2: the configurations thinned to 256, all 21 selections, 16 contacts in [0, 0.35] m,
+  stiffness {1e3, 1e4}: 172,032 closed-loop 9×9 spectral abscissae.
+
+Peers: the same maths with NumPy on stacked arrays (``np.linalg.solve`` /
+``eigvalsh`` / ``eigvals`` on (..., k, k) stacks), and python-control per system
+(``ss(...).frequency_response`` and ``ispassive``) on a subset, reported per system.
+
+FLOP count per W1 evaluation (documented, nominal): forming ``Y(jω)`` in modal form,
+6·6·n complex multiply-adds (8 flops each) = 864 for n = 3, plus a Hermitian 6×6
+eigenvalue problem counted as (16/3)·k³ ≈ 1,152 real flops (complex Householder
+tridiagonalisation) = 2,016 flops. Per W2 system: forming A (≈ 2·(6·6·n + 6·n·n)·2 ≈
+1,300) plus a nonsymmetric 9×9 eigenvalue problem counted as 10·k³ ≈ 7,290 flops.
+"""
+
+from __future__ import annotations
+
+
+import json
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import closed_loop as cl
+from . import passivity as pas
+from .config import all_selections, selection_matrix
+from .robots import MC2E
+
+FLOPS_W1 = 864 + 1152
+FLOPS_W2 = 1300 + 7290
+
+
+def workload(scale: int = 1, reduced: bool = False):
+    """Arrays of W1/W2. ``scale`` multiplies the configurations (16× for the scale test);
+    ``reduced`` shrinks both for CI."""
+    n1 = 16 * int(round(np.sqrt(scale))) if scale > 1 else 16
+    th = np.linspace(-0.6, 0.6, 4 if reduced else n1)
+    d4 = np.linspace(0.03, 0.12, 2 if reduced else 4)
+    Q = np.stack([m.ravel() for m in np.meshgrid(th, th, d4, indexing="ij")], -1)
+    robot = MC2E(active=("theta1", "theta2", "d4"), frozen=(("theta3", 0.0),),
+                 inertia_constant=np.diag([1.0, 1.0, 3.0]))
+    labels = all_selections(3)
+    S = np.stack([selection_matrix(s) for s in labels])
+    omega = np.logspace(-2, 3, 32 if reduced else 128)
+    Q2 = Q[:: 4 if not reduced else 2]
+    contacts = np.linspace(0.0, 0.35, 4 if reduced else 16)
+    K = np.array([1e3, 1e4])
+    return dict(robot=robot, Q=Q, S=S, labels=labels, omega=omega, Q2=Q2, contacts=contacts, K=K,
+                M=np.diag([1.0, 1.0, 3.0]), B=50.0 * np.eye(3), Kp=0.6 * np.eye(3), Ki=np.eye(3))
+
+
+# --------------------------------------------------------------------------- kdm_sweep
+def _kinematics(w, Q):
+    robot = w["robot"]
+
+    def kin(q):
+        J = robot.jacobian(q, "tip", "base")
+        p = robot.expression_point(q, "tip")
+        r = jax.vmap(lambda c: robot.contact_point(q, c) - p)(jnp.asarray(w["contacts"]))
+        return J, r
+    J, r = jax.jit(jax.vmap(kin))(jnp.asarray(Q))
+    return np.asarray(J), np.asarray(r)
+
+
+def kdm_w1(w, J, chunk=256):
+    """passivity_index over (configuration, selection) with the modal kernel; chunked."""
+    M, B, Kp, Ki = (jnp.asarray(w[k]) for k in ("M", "B", "Kp", "Ki"))
+    om = jnp.asarray(w["omega"])
+
+    def point(J_, S):
+        H = pas.force_hermitian_modal(pas.force_modal_factors(J_, M, B, Kp, Ki, S), om)
+        return jnp.min(pas.normalized_min_eig(H))
+
+    f = jax.jit(jax.vmap(jax.vmap(point, in_axes=(None, 0)), in_axes=(0, None)))
+    S = jnp.asarray(w["S"])
+    chunk = min(chunk, len(J))
+    t0 = time.perf_counter()
+    jax.block_until_ready(f(jnp.asarray(J[:chunk]), S))
+    t_first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    out = []
+    for s in range(0, len(J), chunk):
+        Jc = J[s:s + chunk]
+        if len(Jc) < chunk:
+            Jc = np.concatenate([Jc, np.repeat(Jc[-1:], chunk - len(Jc), 0)])
+        out.append(np.asarray(f(jnp.asarray(Jc), S)))
+    idx = np.concatenate(out)[: len(J)]
+    return idx, time.perf_counter() - t0, t_first
+
+
+def kdm_w2(w, J, r, chunk=4096):
+    M, B, Kp, Ki = (jnp.asarray(w[k]) for k in ("M", "B", "Kp", "Ki"))
+    De = cl.environment_matrix(0.0, 0.0)
+
+    def point(J_, r_, S, k):
+        A = cl.force_state_matrix(J_, M, B, Kp, Ki, S, r_, cl.environment_matrix(k, 0.0), De)
+        a, lm = cl.spectral_abscissa(A)
+        return a, cl.stability_class(a, lm)
+
+    Nc, Ns, Nct, Nk = len(J), len(w["S"]), len(w["contacts"]), len(w["K"])
+    grid = np.stack([g.ravel() for g in np.meshgrid(np.arange(Nc), np.arange(Ns), np.arange(Nct), np.arange(Nk),
+                                                    indexing="ij")], -1)
+    f = jax.jit(jax.vmap(point))
+    S, K = w["S"], w["K"]
+
+    def run_chunk(g):
+        return f(jnp.asarray(J[g[:, 0]]), jnp.asarray(r[g[:, 0], g[:, 2]]), jnp.asarray(S[g[:, 1]]), jnp.asarray(K[g[:, 3]]))
+
+    chunk = min(chunk, len(grid))
+    t0 = time.perf_counter()
+    jax.block_until_ready(run_chunk(grid[:chunk]))
+    t_first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    alphas, classes = [], []
+    for s in range(0, len(grid), chunk):
+        g = grid[s:s + chunk]
+        pad = chunk - len(g)
+        if pad:
+            g = np.concatenate([g, np.repeat(g[-1:], pad, 0)])
+        a, c = run_chunk(g)
+        alphas.append(np.asarray(a)[: chunk - pad])
+        classes.append(np.asarray(c)[: chunk - pad])
+    return np.concatenate(alphas), np.concatenate(classes), time.perf_counter() - t0, t_first, grid
+
+
+# --------------------------------------------------------------------------- NumPy peer
+def numpy_w1(w, J):
+    M, B, Kp, Ki = w["M"], w["B"], w["Kp"], w["Ki"]
+    om = w["omega"]
+    S = w["S"]
+    t0 = time.perf_counter()
+    s = 1j * om
+    A = s[:, None, None] * M + B  # (W, n, n)
+    C = Kp[None] + Ki[None] / s[:, None, None]
+    out = np.empty((len(J), len(S)))
+    for c in range(len(J)):
+        Jt = J[c].T
+        rhs = Jt[None, None] + np.einsum("wij,sjk->swik", C, Jt[None] @ S)  # (S, W, n, 6)
+        X = np.linalg.solve(np.broadcast_to(A, rhs.shape[:2] + A.shape[1:]), rhs)
+        Y = J[c][None, None] @ X
+        H = Y + np.conj(np.swapaxes(Y, -1, -2))
+        lam = np.linalg.eigvalsh(H)
+        scale = np.abs(lam).max(-1)
+        nu = np.where(scale > 0, lam[..., 0] / np.where(scale > 0, scale, 1), 0.0)
+        out[c] = nu.min(-1)
+    return out, time.perf_counter() - t0
+
+
+def numpy_w2(w, J, r, grid):
+    M, B, Kp, Ki = w["M"], w["B"], w["Kp"], w["Ki"]
+    t0 = time.perf_counter()
+    n = 3
+    Jg, rg = J[grid[:, 0]], r[grid[:, 0], grid[:, 2]]
+    S, k = w["S"][grid[:, 1]], w["K"][grid[:, 3]]
+    z = np.zeros(len(grid))
+    T = np.tile(np.eye(6), (len(grid), 1, 1))
+    T[:, 0, 4], T[:, 0, 5] = rg[:, 2], -rg[:, 1]
+    T[:, 1, 3], T[:, 1, 5] = -rg[:, 2], rg[:, 0]
+    T[:, 2, 3], T[:, 2, 4] = rg[:, 1], -rg[:, 0]
+    Ke = np.zeros((len(grid), 6, 6))
+    Ke[:, [0, 1, 2], [0, 1, 2]] = k[:, None]
+    Jc = T @ Jg
+    Ga = np.swapaxes(Jc, 1, 2) @ Ke @ Jc
+    Gm = np.swapaxes(Jg, 1, 2) @ S @ np.swapaxes(T, 1, 2) @ Ke @ Jc
+    Minv = np.linalg.inv(M)
+    A = np.zeros((len(grid), 3 * n, 3 * n))
+    A[:, :n, n:2 * n] = np.eye(n)
+    A[:, n:2 * n, :n] = -Minv @ (Ga + Kp @ Gm)
+    A[:, n:2 * n, n:2 * n] = -Minv @ B
+    A[:, n:2 * n, 2 * n:] = Minv @ Ki
+    A[:, 2 * n:, :n] = -Gm
+    lam = np.linalg.eigvals(A)
+    alpha = lam.real.max(-1)
+    eps = 1e-9 * np.maximum(1.0, np.abs(lam).max(-1))
+    cls = np.where(alpha > eps, 2, np.where(alpha < -eps, 0, 1))
+    del z
+    return alpha, cls, time.perf_counter() - t0
+
+
+# --------------------------------------------------------------------------- python-control peer
+def control_w1(w, J, idx_points):
+    import control
+
+    M, B, Kp, Ki = w["M"], w["B"], w["Kp"], w["Ki"]
+    n = 3
+    Minv = np.linalg.inv(M)
+    out, t_fr, t_isp, n_isp = [], 0.0, 0.0, 0
+    for c, s in idx_points:
+        S = w["S"][s]
+        Jc = J[c]
+        # states [q̇; z], z = -∫ J^T S (-u)... input u = -w_e, output v = J q̇
+        A = np.block([[-Minv @ B, Minv @ Ki], [np.zeros((n, n)), np.zeros((n, n))]])
+        Bu = np.vstack([Minv @ (Jc.T + Kp @ Jc.T @ S), Jc.T @ S])
+        C = np.hstack([Jc, np.zeros((6, n))])
+        sys = control.ss(A, Bu, C, np.zeros((6, 6)))
+        t0 = time.perf_counter()
+        fr = sys.frequency_response(w["omega"])
+        Y = np.moveaxis(np.asarray(fr.complex), -1, 0)
+        H = Y + np.conj(np.swapaxes(Y, -1, -2))
+        lam = np.linalg.eigvalsh(H)
+        scale = np.abs(lam).max(-1)
+        out.append(float(np.min(np.where(scale > 0, lam[:, 0] / np.where(scale > 0, scale, 1), 0.0))))
+        t_fr += time.perf_counter() - t0
+        if n_isp < 5:
+            t0 = time.perf_counter()
+            try:
+                control.ispassive(sys)
+            except Exception:  # noqa: BLE001 - cvxopt may call the integrator case ill-posed
+                pass
+            t_isp += time.perf_counter() - t0
+            n_isp += 1
+    return np.array(out), t_fr, t_isp / max(n_isp, 1)
+
+
+def matmul_rate(n=1024, reps=3):
+    a = np.random.default_rng(0).standard_normal((n, n))
+    a @ a
+    t0 = time.perf_counter()
+    for _ in range(reps):
+        a @ a
+    return 2 * n**3 * reps / (time.perf_counter() - t0)
+
+
+def run_bench(reduced=False, scale=1, control_points=48):
+    w = workload(scale=scale, reduced=reduced)
+    t0 = time.perf_counter()
+    J, r = _kinematics(w, w["Q"])
+    J2, r2 = _kinematics(w, w["Q2"])
+    t_kin = time.perf_counter() - t0
+    evals1 = len(J) * len(w["S"]) * len(w["omega"])
+    idx_k, t_k1, t_first1 = kdm_w1(w, J)
+    idx_n, t_n1 = numpy_w1(w, J)
+    rng = np.random.default_rng(0)
+    pts = [(int(rng.integers(len(J))), int(rng.integers(len(w["S"])))) for _ in range(control_points)]
+    idx_c, t_c1, t_isp = control_w1(w, J, pts)
+    a_k, c_k, t_k2, t_first2, grid = kdm_w2(w, J2, r2)
+    a_n, c_n, t_n2 = numpy_w2(w, J2, r2, grid)
+    rate = matmul_rate()
+    sys2 = len(grid)
+    res = {
+        "workload": "reduced" if reduced else ("W1/W2" if scale == 1 else f"{scale}x W1/W2"),
+        "W1": {"evaluations": evals1, "values": int(idx_k.size),
+               "kdm_evals_per_s": evals1 / t_k1, "numpy_evals_per_s": evals1 / t_n1,
+               "control_evals_per_s": len(pts) * len(w["omega"]) / t_c1,
+               "ispassive_s_per_system": t_isp,
+               "ratio_vs_numpy": t_n1 / t_k1,
+               "ratio_vs_control": (evals1 / t_k1) / (len(pts) * len(w["omega"]) / t_c1),
+               "jit_compile_s": max(t_first1 - t_k1 * min(256, len(J)) / len(J), 0.0),
+               "max_abs_diff_numpy": float(np.abs(idx_k - idx_n).max()),
+               "max_abs_diff_control": float(max(abs(idx_k[c, s] - v) for (c, s), v in zip(pts, idx_c))),
+               "gflops": evals1 / t_k1 * FLOPS_W1 / 1e9},
+        "W2": {"systems": sys2, "kdm_systems_per_s": sys2 / t_k2, "numpy_systems_per_s": sys2 / t_n2,
+               "ratio_vs_numpy": t_n2 / t_k2, "jit_compile_s": max(t_first2 - t_k2 * min(4096, sys2) / sys2, 0.0),
+               "classes_identical": bool(np.array_equal(c_k.astype(int), c_n.astype(int))),
+               "max_abs_diff_alpha": float(np.abs(a_k - a_n).max()),
+               "gflops": sys2 / t_k2 * FLOPS_W2 / 1e9},
+        "kinematics_s": t_kin,
+        "matmul_gflops": rate / 1e9,
+        "device": f"{jax.devices()[0].platform}",
+    }
+    res["W1"]["fraction_of_matmul_rate"] = res["W1"]["gflops"] / res["matmul_gflops"]
+    res["W2"]["fraction_of_matmul_rate"] = res["W2"]["gflops"] / res["matmul_gflops"]
+    res["agree"] = res["W1"]["max_abs_diff_numpy"] <= 1e-9 and res["W1"]["max_abs_diff_control"] <= 1e-9 \
+        and res["W2"]["classes_identical"]
+    return res
+
+
+def format_bench(res) -> str:
+    w1, w2 = res["W1"], res["W2"]
+    rows = [
+        f"kdm-sweep bench ({res['workload']}, {res['device']}; float64 matmul {res['matmul_gflops']:.0f} GFLOP/s)",
+        f"W1 passivity: {w1['evaluations']:,} Hermitian 6x6 evaluations -> {w1['values']:,} values",
+        f"  kdm_sweep          {w1['kdm_evals_per_s'] / 1e6:8.3f} M eval/s   {w1['gflops']:.2f} GFLOP/s "
+        f"({100 * w1['fraction_of_matmul_rate']:.1f} % of matmul); JIT {w1['jit_compile_s']:.2f} s",
+        f"  NumPy stacks       {w1['numpy_evals_per_s'] / 1e6:8.3f} M eval/s   ratio {w1['ratio_vs_numpy']:.2f}x",
+        f"  python-control     {w1['control_evals_per_s'] / 1e6:8.3f} M eval/s   ratio {w1['ratio_vs_control']:.1f}x; "
+        f"ispassive {1e3 * w1['ispassive_s_per_system']:.1f} ms/system",
+        f"  agreement: max|Δ index| NumPy {w1['max_abs_diff_numpy']:.2e}, python-control {w1['max_abs_diff_control']:.2e}",
+        f"W2 stability: {w2['systems']:,} closed-loop 9x9 spectral abscissae",
+        f"  kdm_sweep          {w2['kdm_systems_per_s'] / 1e3:8.1f} k sys/s    {w2['gflops']:.2f} GFLOP/s; "
+        f"JIT {w2['jit_compile_s']:.2f} s",
+        f"  NumPy stacks       {w2['numpy_systems_per_s'] / 1e3:8.1f} k sys/s    ratio {w2['ratio_vs_numpy']:.2f}x",
+        f"  agreement: classes identical {w2['classes_identical']}, max|Δα| {w2['max_abs_diff_alpha']:.2e}",
+        "AGREE" if res["agree"] else "DISAGREE",
+    ]
+    return "\n".join(rows)
+
+
+def to_json(res) -> str:
+    return json.dumps(res, indent=2)
+
+
+
