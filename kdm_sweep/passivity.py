@@ -66,8 +66,8 @@ def grid_index(nu, omega):
 
 
 def force_passivity(J, M, B, Kp, Ki, S, omega, tol=DEFAULT_TOL):
-    """``(passivity_index, passivity_omega, passive)`` of ``Y_w`` (32)."""
-    nu = nu_curve(lambda s: adm.force_admittance(s, J, M, B, Kp, Ki, S), omega)
+    """``(passivity_index, passivity_omega, passive)`` of ``Y_w`` (32) (modal evaluation)."""
+    nu = normalized_min_eig(force_hermitian_modal(force_modal_factors(J, M, B, Kp, Ki, S), omega))
     idx, w = grid_index(nu, omega)
     ok = property1(adm.finite_poles(M, B), adm.force_residue0(J, B, Ki, S),
                    adm.force_markov(J, M, Kp, S), idx, tol)
