@@ -54,20 +54,14 @@ def _pairs(k):
     return [(p, q) for p in range(k - 1) for q in range(p + 1, k)]
 
 
-def jacobi_extremes_split(d, re, im, sweeps=None):
-    """Cyclic Jacobi on split element arrays; returns ``(lam_min, lam_max)``.
-
-    ``d``: list of ``k`` real diagonal arrays; ``re``/``im``: dicts ``(p, q) -> array``
-    (``p < q``) of the real/imaginary parts of the upper off-diagonal entries, all of
-    one shape. ``im=None`` means a real symmetric matrix (imaginary work skipped).
-    No scaling is done here (see :func:`hermitian_extremes`).
-    """
+def _sweep(d, re, im):
+    """One cyclic sweep over all pairs ``(p, q)``; lists in, new lists out."""
     k = len(d)
-    sweeps = default_sweeps(k) if sweeps is None else int(sweeps)
     d = list(d)
-    re = dict(re)
+    keys = _pairs(k)
+    re = dict(zip(keys, re))
     cplx = im is not None
-    im = dict(im) if cplx else None
+    im = dict(zip(keys, im)) if cplx else None
 
     def get(r, c):  # A_rc as (re, im or None)
         if r < c:
@@ -84,55 +78,80 @@ def jacobi_extremes_split(d, re, im, sweeps=None):
             if cplx:
                 im[(c, r)] = -y
 
-    for _ in range(sweeps):
-        for p, q in _pairs(k):
-            x = re[(p, q)]
-            if cplx:
-                y = im[(p, q)]
-                ab2 = x * x + y * y
-                ab = jnp.sqrt(ab2)
-            else:
-                ab2 = x * x
-                ab = jnp.abs(x)
-            nz = ab > 0
-            delta = d[q] - d[p]
-            den = jnp.abs(delta) + jnp.sqrt(delta * delta + 4.0 * ab2)
-            sgn = jnp.where(delta < 0, -1.0, 1.0)
-            t = jnp.where(nz, (2.0 * sgn) * ab / jnp.where(nz, den, 1.0), 0.0)
-            c = jax.lax.rsqrt(1.0 + t * t)
-            s = t * c
-            tab = t * ab
-            d[p] = d[p] - tab
-            d[q] = d[q] + tab
-            # phase e^{-iφ} = conj(a_pq)/|a_pq| (1 where a_pq = 0), folded into c and s
+    for p, q in keys:
+        x = re[(p, q)]
+        if cplx:
+            y = im[(p, q)]
+            ab2 = x * x + y * y
+            ab = jnp.sqrt(ab2)
+        else:
+            ab2 = x * x
+            ab = jnp.abs(x)
+        nz = ab > 0
+        delta = d[q] - d[p]
+        den = jnp.abs(delta) + jnp.sqrt(delta * delta + 4.0 * ab2)
+        sgn = jnp.where(delta < 0, -1.0, 1.0)
+        t = jnp.where(nz, (2.0 * sgn) * ab / jnp.where(nz, den, 1.0), 0.0)
+        c = jax.lax.rsqrt(1.0 + t * t)
+        s = t * c
+        tab = t * ab
+        d[p] = d[p] - tab
+        d[q] = d[q] + tab
+        # phase e^{-iφ} = conj(a_pq)/|a_pq| (1 where a_pq = 0), folded into c and s
+        if cplx:
             inv = jnp.where(nz, 1.0 / jnp.where(nz, ab, 1.0), 0.0)
+            ph_re = jnp.where(nz, x * inv, 1.0)
+            ph_im = -y * inv
+            u_re, u_im = c * ph_re, c * ph_im   # c e^{-iφ}
+            v_re, v_im = s * ph_re, s * ph_im   # s e^{-iφ}
+        else:
+            ph = jnp.where(x < 0, -1.0, 1.0)
+            u_re, v_re = c * ph, s * ph
+        for r in range(k):
+            if r == p or r == q:
+                continue
+            a_re, a_im = get(r, p)
+            b_re, b_im = get(r, q)
             if cplx:
-                ph_re = jnp.where(nz, x * inv, 1.0)
-                ph_im = -y * inv
-                u_re, u_im = c * ph_re, c * ph_im   # c e^{-iφ}
-                v_re, v_im = s * ph_re, s * ph_im   # s e^{-iφ}
+                # A_rp' = c A_rp - s e^{-iφ} A_rq ;  A_rq' = s A_rp + c e^{-iφ} A_rq
+                bv_re = b_re * v_re - b_im * v_im
+                bv_im = b_re * v_im + b_im * v_re
+                bu_re = b_re * u_re - b_im * u_im
+                bu_im = b_re * u_im + b_im * u_re
+                put(r, p, c * a_re - bv_re, c * a_im - bv_im)
+                put(r, q, s * a_re + bu_re, s * a_im + bu_im)
             else:
-                ph = jnp.where(x < 0, -1.0, 1.0)
-                u_re, v_re = c * ph, s * ph
-            for r in range(k):
-                if r == p or r == q:
-                    continue
-                a_re, a_im = get(r, p)
-                b_re, b_im = get(r, q)
-                if cplx:
-                    # A_rp' = c A_rp - s e^{-iφ} A_rq ;  A_rq' = s A_rp + c e^{-iφ} A_rq
-                    bv_re = b_re * v_re - b_im * v_im
-                    bv_im = b_re * v_im + b_im * v_re
-                    bu_re = b_re * u_re - b_im * u_im
-                    bu_im = b_re * u_im + b_im * u_re
-                    put(r, p, c * a_re - bv_re, c * a_im - bv_im)
-                    put(r, q, s * a_re + bu_re, s * a_im + bu_im)
-                else:
-                    put(r, p, c * a_re - v_re * b_re, None)
-                    put(r, q, s * a_re + u_re * b_re, None)
-            zero = jnp.zeros_like(x)
-            put(p, q, zero, zero if cplx else None)
+                put(r, p, c * a_re - v_re * b_re, None)
+                put(r, q, s * a_re + u_re * b_re, None)
+        zero = jnp.zeros_like(x)
+        put(p, q, zero, zero if cplx else None)
+    return d, [re[key] for key in keys], ([im[key] for key in keys] if cplx else None)
 
+
+def jacobi_extremes_split(d, re, im, sweeps=None, unroll=1):
+    """Cyclic Jacobi on split element arrays; returns ``(lam_min, lam_max)``.
+
+    ``d``: list of ``k`` real diagonal arrays; ``re``/``im``: lists, in the order
+    ``(0,1), (0,2), .., (0,k-1), (1,2), ..`` (row-major upper triangle), of the
+    real/imaginary parts of the off-diagonal entries, all of one shape.
+    ``im=None`` means a real symmetric matrix (imaginary work skipped).
+    One sweep (all pairs, unrolled) is the body of a ``fori_loop`` over
+    ``sweeps``; ``unroll`` sweeps are unrolled per iteration (compile time grows
+    steeply with it). No scaling is done here (see :func:`hermitian_extremes`).
+    """
+    k = len(d)
+    sweeps = default_sweeps(k) if sweeps is None else int(sweeps)
+    cplx = im is not None
+    state = (list(d), list(re), list(im) if cplx else [])
+
+    def body(_, st):
+        dd, rr, ii = st
+        dd, rr, ii = _sweep(dd, rr, ii if cplx else None)
+        return dd, rr, (ii if cplx else [])
+
+    if sweeps > 0 and k > 1:
+        state = jax.lax.fori_loop(0, sweeps, body, state, unroll=unroll)
+    d = state[0]
     lam_min = d[0]
     lam_max = d[0]
     for i in range(1, k):
@@ -172,9 +191,9 @@ def _extremes(H, sweeps, symmetrize, complex_):
     parts = d + list(re.values()) + (list(im.values()) if complex_ else [])
     inv, back = _pow2_scale(parts)
     d = [a * inv for a in d]
-    re = {key: a * inv for key, a in re.items()}
+    re = [re[key] * inv for key in _pairs(k)]
     if complex_:
-        im = {key: a * inv for key, a in im.items()}
+        im = [im[key] * inv for key in _pairs(k)]
     lo, hi = jacobi_extremes_split(d, re, im, sweeps)
     return (lo * back).reshape(batch), (hi * back).reshape(batch)
 

@@ -25,12 +25,15 @@ Oracles, all written here:
   (47) with scalar gains, approached from both sides, and ``control.ispassive``.
 """
 
+import functools
+
 import numpy as np
 import pytest
 import scipy.linalg as sla
 from scipy.optimize import linear_sum_assignment
 
 import control
+import jax
 import jax.numpy as jnp
 
 import kdm_sweep
@@ -53,18 +56,33 @@ Q_PAPER = (0.2, -0.1, 0.08)
 CONFIGS = [Q_PAPER, (-0.5, 0.4, 0.12), (0.6, 0.3, 0.03)]
 LABELS = ["fx,fy,fz", "fz,mx,my", "fx,mx,mz", "fy,fz,my"]
 OMEGA = np.logspace(-3, 4, 256)
+# the kernels, jitted once (fixed shapes: n = 3, 256 frequencies), as the sweep runs them
+velocity_admittance = jax.jit(adm.velocity_admittance)
+damping_force_admittance = jax.jit(adm.damping_force_admittance)
+damping_velocity_admittance = jax.jit(adm.damping_velocity_admittance)
+velocity_state_matrix = jax.jit(cl.velocity_state_matrix)
+damping_force_state_matrix = jax.jit(cl.damping_force_state_matrix)
+damping_velocity_state_matrix = jax.jit(cl.damping_velocity_state_matrix)
+velocity_passivity = jax.jit(pas.velocity_passivity)
+damping_force_passivity = jax.jit(pas.damping_force_passivity)
+damping_velocity_passivity = jax.jit(pas.damping_velocity_passivity)
 S_POINTS = np.r_[1j * np.array([1e-2, 0.3, 7.0, 150.0, 3e3]), 0.4 + 2.0j, -0.05 + 11.0j]
 
 
 # ------------------------------------------------------------------ setup helpers
-def mc2e(q, point="tip", frame="base"):
-    """J (6 x n), M (n x n) from kdm_sweep.robots.MC2E, θ3 frozen; u, tool axes R."""
+@functools.lru_cache(maxsize=None)
+def _mc2e_cached(q, point, frame):
     qj = jnp.asarray(q, dtype=float)
     J = np.asarray(ROBOT3.jacobian(qj, point, frame))
     M = np.asarray(ROBOT3.inertia(qj))
     u = np.asarray(ROBOT3.line_direction(qj))
     Rt = np.asarray(ROBOT3.tool_pose(qj)[1])
     return J, 0.5 * (M + M.T), u, Rt
+
+
+def mc2e(q, point="tip", frame="base"):
+    """J (6 x n), M (n x n) from kdm_sweep.robots.MC2E, θ3 frozen; u, tool axes R."""
+    return tuple(x.copy() for x in _mc2e_cached(tuple(float(v) for v in q), point, frame))
 
 
 def reduction(label):
@@ -240,7 +258,7 @@ def test_velocity_admittance_against_eqs_16_18(q):
     J, M, _, _ = mc2e(q)
     for B, Kp, Ki in (_random_gains(rng, 3), scalar_gains(3)):
         for s in S_POINTS:
-            got = np.asarray(adm.velocity_admittance(s, J, M, B, Kp, Ki))
+            got = np.asarray(velocity_admittance(s, J, M, B, Kp, Ki))
             assert rel_err(got, Yv_paper(s, J, M, B, Kp, Ki)) < 1e-11, s
 
 
@@ -265,9 +283,9 @@ def test_damping_force_admittance_against_eq38(q):
         P43 = np.asarray(adm.damping_matrix_eq43(J, sel(label), dt))
         assert rel_err(P43, J.T @ Dc43 @ R @ J) < 1e-12
         for s in S_POINTS:
-            got = np.asarray(adm.damping_force_admittance(s, J, M, B, Kp, Ki, P40))
+            got = np.asarray(damping_force_admittance(s, J, M, B, Kp, Ki, P40))
             assert rel_err(got, YD_paper(s, J, M, B, Kp, Ki, Dc40, R)) < 1e-10, (label, s)
-            got = np.asarray(adm.damping_force_admittance(s, J, M, B, Kp, Ki, P43))
+            got = np.asarray(damping_force_admittance(s, J, M, B, Kp, Ki, P43))
             assert rel_err(got, YD_paper(s, J, M, B, Kp, Ki, Dc43, R)) < 1e-10, (label, s)
 
 
@@ -305,7 +323,7 @@ def test_damping_velocity_admittance_against_eq47(q):
             Dm1 = dm1_eq48(A, J, R)
             assert rel_err(W, np.linalg.inv(R @ J) @ Dm1) < 1e-11
             for s in S_POINTS:
-                got = np.asarray(adm.damping_velocity_admittance(s, J, M, B, Kp, Ki, W))
+                got = np.asarray(damping_velocity_admittance(s, J, M, B, Kp, Ki, W))
                 assert rel_err(got, YDm1_paper(s, J, M, B, Kp, Ki, Dm1, R)) < 1e-10, (label, s)
         Dm1 = dm1_naive(a, R)
         W_naive = a * np.linalg.pinv(sel(label) @ J)
@@ -313,7 +331,7 @@ def test_damping_velocity_admittance_against_eq47(q):
         W_plan = np.asarray(plan._extra(jnp.asarray(J), jnp.asarray(sel(label)), jnp.asarray(Kp)))
         assert rel_err(W_plan, W_naive) < 1e-10
         for s in S_POINTS:
-            got = np.asarray(adm.damping_velocity_admittance(s, J, M, B, Kp, Ki, W_plan))
+            got = np.asarray(damping_velocity_admittance(s, J, M, B, Kp, Ki, W_plan))
             assert rel_err(got, YDm1_paper(s, J, M, B, Kp, Ki, Dm1, R)) < 1e-10, (label, s)
 
 
@@ -455,12 +473,12 @@ CONTROLLERS = ["velocity", "damping_force_eq40", "damping_force_eq43", "damping_
                "damping_velocity_eq48", "damping_velocity_naive"]
 
 
-def controller_setup(ctrl, J, M, B, Kp, Ki, label, rng=None):
+def controller_setup(ctrl, J, M, B, Kp, Ki, label):
     """(kernel state matrix as a function of (r, Ke, De), oracle realization, extra zeros)."""
     R, S = reduction(label), sel(label)
     n = M.shape[0]
     if ctrl == "velocity":
-        A_of = lambda r, Ke, De: cl.velocity_state_matrix(J, M, B, Kp, Ki, r, Ke, De)  # noqa: E731
+        A_of = lambda r, Ke, De: velocity_state_matrix(J, M, B, Kp, Ki, r, Ke, De)  # noqa: E731
         return A_of, ss_velocity(J, M, B, Kp, Ki, R), 6
     if ctrl.startswith("damping_force"):
         if ctrl.endswith("eq40"):
@@ -468,7 +486,7 @@ def controller_setup(ctrl, J, M, B, Kp, Ki, label, rng=None):
             P, Dcal = adm.damping_matrix_eq40(J, D), dcal_eq40(D, J, R)
         else:
             P, Dcal = adm.damping_matrix_eq43(J, S, 100.0), dcal_eq43(100.0 * np.eye(n), R)
-        A_of = lambda r, Ke, De: cl.damping_force_state_matrix(J, M, B, Kp, Ki, P, r, Ke, De)  # noqa: E731
+        A_of = lambda r, Ke, De: damping_force_state_matrix(J, M, B, Kp, Ki, P, r, Ke, De)  # noqa: E731
         return A_of, ss_damping_force(J, M, B, Kp, Ki, Dcal, R), 6 - n
     if ctrl == "damping_velocity_eq50":
         Am = 0.01 * np.linalg.inv(Kp)
@@ -478,7 +496,7 @@ def controller_setup(ctrl, J, M, B, Kp, Ki, label, rng=None):
         W, Dm1 = adm.inverse_damping_eq48(J, Am), dm1_eq48(Am, J, R)
     else:
         W, Dm1 = 0.01 * np.linalg.pinv(S @ J), dm1_naive(0.01, R)
-    A_of = lambda r, Ke, De: cl.damping_velocity_state_matrix(J, M, B, Kp, Ki, W, r, Ke, De)  # noqa: E731
+    A_of = lambda r, Ke, De: damping_velocity_state_matrix(J, M, B, Kp, Ki, W, r, Ke, De)  # noqa: E731
     return A_of, ss_damping_velocity(J, M, B, Kp, Ki, Dm1, R), 6 - n
 
 
@@ -533,10 +551,10 @@ def test_state_matrix_eigs_match_interconnection_at_fulcrum_in_tool_axes(ctrl):
 def _verdict(ctrl, J, M, B, Kp, Ki, extra):
     om = jnp.asarray(OMEGA)
     if ctrl == "velocity":
-        return pas.velocity_passivity(J, M, B, Kp, Ki, om)
+        return velocity_passivity(J, M, B, Kp, Ki, om)
     if ctrl == "damping_force":
-        return pas.damping_force_passivity(J, M, B, Kp, Ki, extra, om)
-    return pas.damping_velocity_passivity(J, M, B, Kp, Ki, extra, om)
+        return damping_force_passivity(J, M, B, Kp, Ki, extra, om)
+    return damping_velocity_passivity(J, M, B, Kp, Ki, extra, om)
 
 
 @pytest.mark.parametrize("q", CONFIGS)
@@ -670,8 +688,7 @@ def test_damping_velocity_eq48_passivity(side, general_A):
     idx, _, ok = _verdict("damping_velocity", J, M, B, Kp, Ki, W)
     assert abs(float(idx) - ref) < 1e-8
     assert bool(ok) == expected
-    if general_A or side > 1:
-        assert ispassive(ss_damping_velocity(J, M, B, Kp, Ki, dm1_eq48(Am, J, R), R)) == expected
+    assert ispassive(ss_damping_velocity(J, M, B, Kp, Ki, dm1_eq48(Am, J, R), R)) == expected
 
 
 @pytest.mark.parametrize("q", CONFIGS)
@@ -790,7 +807,8 @@ def test_run_sweep_end_to_end(ctrl, kind, extra):
     h = contacts.index(0.35)
     if ctrl == "damping_velocity_naive":
         assert np.all(P[:, fx] == 0)
-        assert C[th1.index(0.2), fx, h] == cl.UNSTABLE
+        assert C[th1.index(0.2), fx, h] == cl.UNSTABLE  # item 5's configuration
+        assert np.all(C[:, fx, h] == cl.UNSTABLE) and np.all(C[:, :, contacts.index(0.0)] == cl.STABLE)
     else:
         assert np.all(P == 1)
         assert np.all(C == cl.STABLE)
