@@ -344,7 +344,7 @@ def _edges(v, log=False) -> np.ndarray:
 
 def _use_log(v) -> bool:
     v = np.asarray(v, float)
-    return len(v) > 1 and bool(np.all(v > 0)) and (_spacing(v) == "log" or v.max() / v.min() > 20)
+    return len(v) > 1 and bool(np.all(v > 0)) and (_spacing(v) == "log" or v.max() / v.min() >= 5)
 
 
 def _cl_fraction(n, total) -> str:

@@ -1,30 +1,63 @@
-"""The PDF stability atlas (kdm_sweep.atlas), rendered from small real result files."""
+"""The PDF stability atlas (kdm_sweep.atlas), rendered from small real result files.
 
+One small mc2e sweep with every extra (kdm_sweep.extras: frequency curves, Prop. 2
+plane, finder, Experiments 1-3) is run once per module; the files without extras,
+without the closed loop or without passivity are copies of it with those datasets
+deleted. Two plots are compared with baseline images (tests/baseline/): with
+``--mpl`` by pytest-mpl, and without it (plain ``pytest``, as CI runs) by an explicit
+``matplotlib.testing.compare.compare_images`` in the test itself. Regenerate the
+baselines with ``pytest tests/test_atlas.py -k image --mpl-generate-path=tests/baseline``.
+"""
+
+import hashlib
 import re
 import shutil
 from pathlib import Path
 
 import h5py
 import jax
+import matplotlib.style
+import numpy as np
 import pytest
 
 import kdm_sweep
-from kdm_sweep.atlas import render_atlas
+from kdm_sweep.atlas import passivity_panel_figure, prop2_plane_figure, render_atlas
+from kdm_sweep.extras import add_extras
 from kdm_sweep.store import write_result
 
 pypdf = pytest.importorskip("pypdf")
 
 PAPER = Path(__file__).resolve().parents[1] / "sweeps" / "paper_mc2e.toml"
+BASELINE = Path(__file__).resolve().parent / "baseline"
+EXTRAS = {"frequency_plots": True, "prop2_plane": True, "finder": True, "experiments": True}
+EXTRA_VARS = ("nu_worst", "lambda_min_worst", "lambda_max_worst", "worst_config", "worst_gains",
+              "p2_sigma_max", "p2_ratio", "p2_numeric", "p2_analytic",
+              "finder_point", "finder_frame", "finder_selection", "finder_residual", "finder_found",
+              "sim_tau_d", "sim_tau_meas", "sim_q", "sim_w_d", "sim_w_e", "sim_growth_rate",
+              "sim_saturation_time", "sim_max_force", "sim_alpha")
+EXTRA_COORDS = ("joint", "gain", "p2_case", "finder_row", "scenario", "model", "time", "sim_joint", "component")
+
+FULL_TITLES = [
+    "Stability atlas: paper-mc2e",
+    "Selection overview",
+    "Passivity index ν over theta1 × theta2",
+    "Frequency curves at the worst point of each selection",
+    "Closed-loop stability over contact × theta1",
+    "Closed-loop stability over contact × stiffness",
+    "Prop. 2 gain plane",
+    "Experiments 1–3 simulated (1/2)",
+    "Experiments 1–3 simulated (2/2)",
+    "Passive selections found",
+]
 
 
-def _tiny_mc2e(closed_loop=True):
-    """The shipped paper sweep, shrunk: theta 5 x 5, contact 8, omega 32."""
+def _tiny_mc2e():
+    """The shipped paper sweep, shrunk: theta 5 x 5, contact 8, omega 32; two stiffnesses."""
     text = PAPER.read_text(encoding="utf-8")
     text = re.sub(r"(theta[12] = \{[^}]*num = )\d+", r"\g<1>5", text)
     text = re.sub(r"(contact = \{[^}]*num = )\d+", r"\g<1>8", text)
     text = re.sub(r"(omega = \{[^}]*num = )\d+", r"\g<1>32", text)
-    if not closed_loop:
-        text = re.sub(r"(?m)^(contact|stiffness) = .*\n", "", text)
+    text = re.sub(r"(?m)^stiffness = .*$", "stiffness = [1000.0, 10000.0]", text)
     return text
 
 
@@ -51,12 +84,26 @@ omega = { start = 1e-3, stop = 1e4, num = 32, spacing = "log" }
 """
 
 
-def _result_file(toml_text, path):
+def _result_file(toml_text, path, extras=None):
     cfg = kdm_sweep.parse_sweep(toml_text)
     res = kdm_sweep.run_sweep(cfg, progress=False)
+    if extras:
+        add_extras(cfg, res, extras)
     write_result(res, path, provenance={"kdm_sweep_version": "test", "sweep": toml_text,
                                         "jax_version": jax.__version__, "device": "cpu"})
     return path
+
+
+def _copy_without(src, dst, names, attrs=()):
+    shutil.copy(src, dst)
+    with h5py.File(dst, "a") as f:
+        for name in names:
+            if name in f:
+                del f[name]
+        for a in attrs:
+            if a in f.attrs:
+                del f.attrs[a]
+    return dst
 
 
 def _pages_text(pdf):
@@ -72,73 +119,120 @@ def _check(pdf, out):
         assert " ".join(title.split()) in text, (i, title)
         assert f"page {i + 1} of {len(texts)}" in text
     meta = reader.metadata
-    assert meta.title and meta.author and meta.subject
-    page = reader.pages[0].mediabox
-    assert abs(float(page.width) / 72 - 11.69) < 0.02 and abs(float(page.height) / 72 - 8.27) < 0.02
+    assert meta.title and meta.subject
+    assert meta.author == f"kdm_sweep {kdm_sweep.__version__}"
+    for page in reader.pages:
+        box = page.mediabox
+        assert abs(float(box.width) / 72 - 11.69) < 0.02 and abs(float(box.height) / 72 - 8.27) < 0.02
     return texts
 
 
 @pytest.fixture(scope="module")
 def files(tmp_path_factory):
     d = tmp_path_factory.mktemp("atlas")
+    full = _result_file(_tiny_mc2e(), d / "mc2e.h5", EXTRAS)
+    with h5py.File(full, "r") as f:
+        extra_attrs = [a for a in f.attrs if a.startswith(("p2_", "sim_"))]
+    plain = _copy_without(full, d / "plain.h5", EXTRA_VARS + EXTRA_COORDS, extra_attrs)
     return {
-        "mc2e": _result_file(_tiny_mc2e(), d / "mc2e.h5"),
-        "open": _result_file(_tiny_mc2e(closed_loop=False), d / "open.h5"),
+        "full": full,
+        "plain": plain,
+        "open": _copy_without(plain, d / "open.h5", ("spectral_abscissa", "stability_class", "contact", "stiffness")),
+        "nopass": _copy_without(plain, d / "nopass.h5", ("passivity_index", "passive", "passivity_omega", "omega")),
         "one_dof": _result_file(ONE_DOF, d / "one_dof.h5"),
         "dir": d,
     }
 
 
-def test_full_atlas(files):
+@pytest.fixture(scope="module")
+def full_atlas(files):
     pdf = files["dir"] / "mc2e.pdf"
-    out = render_atlas(files["mc2e"], pdf)
-    texts = _check(pdf, out)
-    assert out["pages"] == 3
-    t = out["titles"]
-    assert t[0].startswith("Stability atlas")
-    assert t[1].startswith("Passivity index") and "theta1 × theta2" in t[1]
-    assert t[2].startswith("Closed-loop stability") and "contact" in t[2]
-    # cover: what was swept and the counts
-    for word in ("mc2e", "theta1", "tip", "base", "force", "passive", "stable", "marginal", "unstable",
-                 "undefined"):
-        assert word in texts[0], word
-    # one panel per selection, fixed axes stated in the subtitle
-    for page in texts[1:]:
-        assert "S = {fx,fy,fz}" in page and "S = I" in page
-        assert "fixed:" in page and "d4 = 0.08" in page
-    assert "tip" in texts[2] and "handle" in texts[2] and "fulcrum" in texts[2]
-    assert pdf.stat().st_size < 1_000_000
+    out = render_atlas(files["full"], pdf)
+    return pdf, out, _check(pdf, out)
+
+
+def test_full_atlas_pages_in_order(full_atlas):
+    pdf, out, texts = full_atlas
+    assert out["titles"] == FULL_TITLES
+    assert out["pages"] == len(FULL_TITLES)
+    assert pdf.stat().st_size < 2_000_000
+
+
+def test_cover(files, full_atlas):
+    cover = full_atlas[2][0]
+    for word in ("mc2e", "theta1", "tip", "base", "force", "Gain sets", "kp", "passive", "not passive", "stable",
+                 "marginal", "unstable", "undefined (Assumption 1 fails)", "stiffness", "omega"):
+        assert word in cover, word
+    with h5py.File(files["full"], "r") as f:
+        sha = hashlib.sha256(f.attrs["sweep"].encode()).hexdigest()
+        created = f.attrs["created"]
+    assert sha in cover and "matches the stored sweep_sha256" in cover
+    assert created in cover and "device cpu" in cover and "kdm_sweep test" in cover
+    # the extras' coordinates are not listed as sweep axes; the extras are named
+    assert "p2_case" not in cover and "Experiments 1–3 simulated" in cover
+
+
+def test_content_pages(full_atlas):
+    texts = dict(zip(FULL_TITLES, full_atlas[2]))
+    ov = texts["Selection overview"]
+    assert "fx,fy,fz" in ov and "worst ν" in ov and "C1" in ov and "Assumption 1 fails" in ov
+    assert "100.0 %" in ov  # S = I: passive everywhere
+    for t in FULL_TITLES[2:6]:
+        assert "S = {fx,fy,fz}" in texts[t] and "S = I" in texts[t]
+    assert "fixed:" in texts[FULL_TITLES[2]] and "d4 = 0.08" in texts[FULL_TITLES[2]]
+    fr = texts[FULL_TITLES[3]]
+    assert "ω [rad/s]" in fr and "min ν" in fr and "λmax" in fr
+    for t in FULL_TITLES[4:6]:
+        assert "tip" in texts[t] and "handle" in texts[t] and "fulcrum" in texts[t] and "α = 0" in texts[t]
+    p2 = texts["Prop. 2 gain plane"]
+    assert "Confusion matrix" in p2 and "σ_max(M)" in p2 and "b (kp + 1) / ki" in p2
+    exp = texts[FULL_TITLES[7]] + texts[FULL_TITLES[8]]
+    for word in ("Experiment 1", "Experiment 2", "Experiment 3", "growth rate", "α =", "DIVERGES", "B at H",
+                 "time t [s]", "desired", "nonlinear"):
+        assert word in exp, word
+    assert "near miss" in texts["Passive selections found"] or "found: S J = J" in texts["Passive selections found"]
+
+
+def test_without_extras(files):
+    pdf = files["dir"] / "plain.pdf"
+    out = render_atlas(files["plain"], pdf)
+    _check(pdf, out)
+    assert out["titles"] == [FULL_TITLES[i] for i in (0, 1, 2, 4, 5)]
+
+
+def test_partial_extras_do_not_crash(files):
+    src = _copy_without(files["full"], files["dir"] / "partial.h5",
+                        ("lambda_min_worst", "worst_config", "worst_gains", "sim_w_e", "sim_w_d", "sim_alpha",
+                         "p2_analytic", "finder_found", "finder_frame"), ["p2_confusion"])
+    pdf = files["dir"] / "partial.pdf"
+    out = render_atlas(src, pdf)
+    _check(pdf, out)
+    # finder_frame gone: no finder page; the others draw what is left
+    assert out["titles"] == FULL_TITLES[:-1]
 
 
 def test_without_closed_loop(files):
     pdf = files["dir"] / "open.pdf"
     out = render_atlas(files["open"], pdf)
     _check(pdf, out)
-    assert out["pages"] == 2
-    assert not any(t.startswith("Closed-loop") for t in out["titles"])
-    assert out["titles"][1].startswith("Passivity index")
+    assert out["titles"] == FULL_TITLES[:3]
 
 
 def test_without_passivity(files):
-    src = files["dir"] / "nopass.h5"
-    shutil.copy(files["mc2e"], src)
-    with h5py.File(src, "a") as f:
-        for name in ("passivity_index", "passive", "passivity_omega", "omega"):
-            del f[name]
     pdf = files["dir"] / "nopass.pdf"
-    out = render_atlas(src, pdf)
+    out = render_atlas(files["nopass"], pdf)
     _check(pdf, out)
-    assert [t.split()[0] for t in out["titles"]] == ["Stability", "Closed-loop"]
+    assert out["titles"] == [FULL_TITLES[i] for i in (0, 1, 4, 5)]
 
 
 def test_one_dof(files):
     pdf = files["dir"] / "one_dof.pdf"
     out = render_atlas(files["one_dof"], pdf)
     texts = _check(pdf, out)
-    assert out["pages"] == 3
-    assert "along theta" in out["titles"][1]
-    assert "contact × theta" in out["titles"][2]
-    assert "pivot" in texts[2] and "sensor" in texts[2]
+    assert [t.split(" ")[0] for t in out["titles"]] == ["Stability", "Selection", "Passivity", "Closed-loop"]
+    assert "along theta" in out["titles"][2]
+    assert "contact × theta" in out["titles"][3]
+    assert "pivot" in texts[3] and "sensor" in texts[3]
 
 
 def test_not_a_result_file(tmp_path):
@@ -150,3 +244,69 @@ def test_not_a_result_file(tmp_path):
     with pytest.raises(ResultFileError):
         render_atlas(bad, tmp_path / "x.pdf")
     assert not (tmp_path / "x.pdf").exists()
+
+
+# ------------------------------------------------------------------ image comparison
+IMAGE_TOL = 2.0  # RMS, on 0-255 grey levels
+SAVEFIG = {"dpi": 80}
+IMAGE = dict(baseline_dir="baseline", style="default", remove_text=True, tolerance=IMAGE_TOL, savefig_kwargs=SAVEFIG)
+
+
+def _pytest_mpl_active(config):
+    return bool(config.getoption("--mpl", default=False)
+                or config.getoption("--mpl-generate-path", default=None))
+
+
+def _compare(request, tmp_path, fig, name):
+    """pytest-mpl compares only under ``--mpl``; without it, compare here the way it would."""
+    if _pytest_mpl_active(request.config):
+        return
+    from matplotlib.testing.compare import compare_images
+    from matplotlib.testing.decorators import remove_ticks_and_titles
+
+    remove_ticks_and_titles(fig)
+    out = tmp_path / name
+    fig.savefig(out, metadata={"Software": None}, **SAVEFIG)
+    baseline = BASELINE / name
+    assert baseline.exists(), f"missing baseline {baseline}; generate it with --mpl-generate-path=tests/baseline"
+    err = compare_images(str(baseline), str(out), tol=IMAGE_TOL)
+    assert err is None, err
+
+
+def _panel_data():
+    x = np.linspace(-0.6, 0.6, 13)
+    y = np.linspace(-0.6, 0.6, 11)
+    X, Y = np.meshgrid(x, y)
+    nu = 0.6 * np.tanh(3.0 * (X + 0.5 * Y - 0.1))
+    mask = (X > 0.35) & (Y > 0.3)  # Assumption 1 fails in a corner: hatched
+    verdict = (nu >= -1e-9).astype(np.int8)
+    verdict[(X > 0.3) & (Y < -0.25)] = 0  # a region the full verdict rejects despite ν ≥ 0: dashed
+    return x, y, nu, mask, verdict
+
+
+def _prop2_data():
+    rng = np.random.default_rng(0)
+    sigma = np.repeat(10 ** rng.uniform(0.3, 2.5, 12), 30)
+    ratio = 10 ** rng.uniform(-1.0, 4.0, sigma.size)
+    numeric = (ratio >= sigma).astype(np.int8)
+    analytic = numeric.copy()
+    near = np.argsort(np.abs(np.log(ratio / sigma)))[:3]
+    analytic[near] = 1 - analytic[near]  # three disagreements near the boundary: ringed
+    return sigma, ratio, numeric, analytic
+
+
+@pytest.mark.mpl_image_compare(filename="passivity_panel.png", **IMAGE)
+def test_passivity_panel_image(request, tmp_path):
+    x, y, nu, mask, verdict = _panel_data()
+    with matplotlib.style.context("default", after_reset=True):
+        fig = passivity_panel_figure(x, y, nu, mask, verdict=verdict, title="S = {fx,fy,fz}")
+    _compare(request, tmp_path, fig, "passivity_panel.png")
+    return fig
+
+
+@pytest.mark.mpl_image_compare(filename="prop2_plane.png", **IMAGE)
+def test_prop2_plane_image(request, tmp_path):
+    with matplotlib.style.context("default", after_reset=True):
+        fig = prop2_plane_figure(*_prop2_data())
+    _compare(request, tmp_path, fig, "prop2_plane.png")
+    return fig
