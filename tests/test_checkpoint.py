@@ -36,9 +36,10 @@ def setup(tmp_path_factory):
     sweep.write_text(text.replace("[frequency]", "[run]\nchunk_size = 8\n\n[frequency]"))
     env = dict(os.environ, KDM_SWEEP_CACHE=str(d / "cache"))
     ref = d / "ref.h5"
+    subprocess.run(_cmd(sweep, ref), check=True, env=env, capture_output=True)  # fills the compile cache
     t0 = time.perf_counter()
-    subprocess.run(_cmd(sweep, ref), check=True, env=env, capture_output=True)
-    return d, sweep, env, ref, time.perf_counter() - t0
+    subprocess.run(_cmd(sweep, ref, "--force"), check=True, env=env, capture_output=True)
+    return d, sweep, env, ref, time.perf_counter() - t0  # a warm run's wall time
 
 
 def test_sigkill_at_random_moments_then_resume_is_bitwise_identical(setup):
