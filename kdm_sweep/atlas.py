@@ -391,9 +391,27 @@ def _panel_axes(fig, n: int, slots: int, right: float = 0.885):
     """``n`` panel axes on the grid for ``slots`` panels (the same grid on every page of a set)."""
     rows, cols = _grid_shape(max(n, slots))
     gs = fig.add_gridspec(rows, cols, left=0.065, right=right, top=0.86, bottom=0.17,
-                          wspace=0.32 if cols > 1 else 0.2,
-                          hspace={1: 0.2, 2: 0.55, 3: 0.62, 4: 0.75}[rows])
+                          wspace=0.32 if 1 < cols < 4 else (0.22 if cols >= 4 else 0.2),
+                          hspace={1: 0.2, 2: 0.55, 3: 0.62, 4: 0.72}[rows])
     return [fig.add_subplot(gs[i // cols, i % cols]) for i in range(n)]
+
+
+def _dense(n: int, slots: int) -> bool:
+    return _grid_shape(max(n, slots))[1] >= 4
+
+
+def _tidy_grid(axes, slots: int):
+    """On dense grids (4+ columns), label y on the first column and x on the lowest
+    panel of each column only (all panels of a page share their axes)."""
+    n = len(axes)
+    rows, cols = _grid_shape(max(n, slots))
+    if cols < 4:
+        return
+    for i, ax in enumerate(axes):
+        if i % cols:
+            ax.set_ylabel("")
+        if i + cols < n:
+            ax.set_xlabel("")
 
 
 def _panel_title(ax, title: str, detail: str, size=8.5):
@@ -730,7 +748,7 @@ def _plan_overview(doc: _Doc):
                      "|ν| ≲ 1e-12 is round-off on the passivity boundary, e.g. S = I); ω: where the minimum over "
                      "ω is reached (passivity_omega)")
     chunks = _chunks(list(range(S)), MAX_TABLE_ROWS)
-    widths_raw = [max(4, max(len(str(x)) for x in [h] + [r[c] for r in rows])) + 3 for c, h in enumerate(header)]
+    widths_raw = [max(4, 1.15 * len(h), max([len(str(r[c])) for r in rows] or [0])) + 3 for c, h in enumerate(header)]
     tot = float(sum(widths_raw))
     widths = [w / tot for w in widths_raw]
     fs = float(np.clip(0.92 * A4_LANDSCAPE[0] * 72 / (0.55 * tot), 5.5, 8.5))
@@ -741,8 +759,8 @@ def _plan_overview(doc: _Doc):
             _decorate(fig, res, title, "per selection: passivity (Property 1), closed-loop stability, "
                       "Assumption 1, condition C1 of Prop. 3 and the worst passivity index", page, n_pages)
             n_rows = len(chunks[0]) + 1
-            row_h = 0.034
-            height = min(0.8, row_h * n_rows)
+            row_h = min(0.034, 0.64 / n_rows)
+            height = row_h * n_rows
             ax = fig.add_axes([0.04, 0.88 - height, 0.92, height])
             shade = [None] * len(chunk)
             if pas is not None:
@@ -873,6 +891,7 @@ def _passivity_page(fig, res, keep, data, mask, verdict, h, chunk, two_d, slots)
 
     cmap, norm = _nu_cmap(), _nu_norm(h)
     axes = _panel_axes(fig, len(chunk), slots)
+    dense = _dense(len(chunk), slots)
     x = np.asarray(res.coords[keep[0]], float)
     any_mask = any_contour = any_verdict = False
     for ax, (si, label) in zip(axes, chunk):
@@ -881,7 +900,8 @@ def _passivity_page(fig, res, keep, data, mask, verdict, h, chunk, two_d, slots)
         detail = ""
         if ok is not None:
             n_ok, n_def = int(np.sum((ok == 1) & ~okm)), int(np.sum(~okm))
-            detail = f"passive (Property 1) at {n_ok} of {n_def} defined points"
+            detail = (f"passive at {n_ok} of {n_def} defined" if dense
+                      else f"passive (Property 1) at {n_ok} of {n_def} defined points")
         if two_d:
             y = np.asarray(res.coords[keep[1]], float)
             _, fl = plot_passivity_panel(ax, x, y, data[..., si], mask[..., si], verdict=ok, verdict_mask=okm,
@@ -909,6 +929,7 @@ def _passivity_page(fig, res, keep, data, mask, verdict, h, chunk, two_d, slots)
             ax.set_ylabel("passivity index ν [–]")
             ax.set_xlabel(_label(res, keep[0]))
             _panel_title(ax, _sel_title(label), detail)
+    _tidy_grid(axes, slots)
     cax = fig.add_axes([0.905, 0.17, 0.014, 0.69])
     sm = mpl.cm.ScalarMappable(norm=norm, cmap=cmap)
     cb = fig.colorbar(sm, cax=cax)
@@ -1103,6 +1124,7 @@ def _stability_page(fig, res, xdim, cls, cmask, alpha, chunk, slots):
     cmap = ListedColormap([STAB_COLORS[k] for k in (-1, 0, 1, 2)])
     norm = BoundaryNorm([-1.5, -0.5, 0.5, 1.5, 2.5], 4)
     axes = _panel_axes(fig, len(chunk), slots, right=0.96)
+    dense = _dense(len(chunk), slots)
     x = np.asarray(res.coords[xdim], float)
     y = np.asarray(res.coords["contact"], float)
     logx = xdim == "stiffness" and _use_log(x)
@@ -1142,8 +1164,14 @@ def _stability_page(fig, res, xdim, cls, cmask, alpha, chunk, slots):
         ax.set_xlabel(_label(res, xdim))
         ax.set_ylabel(_label(res, "contact"))
         n = {k: int(np.sum(c == k)) for k in (0, 1, 2, -1)}
-        _panel_title(ax, _sel_title(label), f"stable {n[0]} · marginal {n[1]} · unstable {n[2]}"
-                     + (f" · undefined {n[-1]}" if n[-1] else ""))
+        if dense:
+            detail = (f"undefined {n[-1]} of {c.size}" if n[-1] == c.size
+                      else f"unstable {n[2]} · marginal {n[1]} of {c.size}")
+        else:
+            detail = (f"stable {n[0]} · marginal {n[1]} · unstable {n[2]}"
+                      + (f" · undefined {n[-1]}" if n[-1] else ""))
+        _panel_title(ax, _sel_title(label), detail)
+    _tidy_grid(axes, slots)
     handles = [Patch(facecolor=STAB_COLORS[k], edgecolor="0.3", linewidth=0.5, label=STAB_NAMES[k])
                for k in (0, 2)]
     if 1 in present:

@@ -38,9 +38,11 @@ def _atomic_write(path: Path, write):
 class ChunkStore:
     """Finished chunks of one sweep, keyed by (stage, chunk index)."""
 
-    def __init__(self, directory: Path, sweep_sha256: str, chunk_size: int, resume: bool):
+    def __init__(self, directory: Path, sweep_sha256: str, chunk_size: int, resume: bool, devices: int = 1):
         self.dir = Path(directory)
         manifest = {"sweep_sha256": sweep_sha256, "chunk_size": int(chunk_size)}
+        if devices > 1:  # chunk boundaries depend on the device count
+            manifest["devices"] = int(devices)
         mpath = self.dir / "manifest.json"
         if self.dir.exists() and resume:
             try:

@@ -143,7 +143,10 @@ def _run_locked(args, cfg, out, parts, executor, t0):
     with RunLock(out):
         for stale in out.parent.glob(out.name + ".tmp*"):  # a killed writer's leftovers
             stale.unlink()
-        store = ChunkStore(parts, Plan(cfg).sha256, cfg.chunk_size, resume=args.resume)
+        import jax
+
+        store = ChunkStore(parts, Plan(cfg).sha256, cfg.chunk_size, resume=args.resume,
+                           devices=jax.local_device_count())
         resumed = store.count()
         try:
             res = run_sweep(cfg, progress=False if args.quiet else None, store=store, executor=executor)

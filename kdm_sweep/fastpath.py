@@ -79,9 +79,13 @@ def _sweep(d, re, im):
                 im[(c, r)] = -y
 
     for p, q in keys:
-        x = re[(p, q)]
+        # Materialise the pivot inputs (see the barrier below).
         if cplx:
-            y = im[(p, q)]
+            x, y, d[p], d[q] = jax.lax.optimization_barrier(
+                (re[(p, q)], im[(p, q)], d[p], d[q]))
+        else:
+            x, d[p], d[q] = jax.lax.optimization_barrier((re[(p, q)], d[p], d[q]))
+        if cplx:
             ab2 = x * x + y * y
             ab = jnp.sqrt(ab2)
         else:
@@ -95,8 +99,6 @@ def _sweep(d, re, im):
         c = jax.lax.rsqrt(1.0 + t * t)
         s = t * c
         tab = t * ab
-        d[p] = d[p] - tab
-        d[q] = d[q] + tab
         # phase e^{-iφ} = conj(a_pq)/|a_pq| (1 where a_pq = 0), folded into c and s
         if cplx:
             inv = jnp.where(nz, 1.0 / jnp.where(nz, ab, 1.0), 0.0)
@@ -107,6 +109,17 @@ def _sweep(d, re, im):
         else:
             ph = jnp.where(x < 0, -1.0, 1.0)
             u_re, v_re = c * ph, s * ph
+        # Materialise the rotation once: XLA may otherwise recompute (duplicate) it in
+        # several fusions, and with FMA contraction each copy can round differently;
+        # the phase of a rounding-level a_pq is O(1)-sensitive to that, and mixing
+        # copies makes the transformation non-unitary.
+        if cplx:
+            tab, c, s, u_re, u_im, v_re, v_im = jax.lax.optimization_barrier(
+                (tab, c, s, u_re, u_im, v_re, v_im))
+        else:
+            tab, c, s, u_re, v_re = jax.lax.optimization_barrier((tab, c, s, u_re, v_re))
+        d[p] = d[p] - tab
+        d[q] = d[q] + tab
         for r in range(k):
             if r == p or r == q:
                 continue

@@ -96,8 +96,11 @@ def grid_sizes(groups) -> tuple[int, ...]:
 
 
 def chunk_bounds(total: int, chunk_size: int):
-    """``[(start, stop), ...]`` covering ``range(total)``; the chunk length is fixed."""
+    """``[(start, stop), ...]`` covering ``range(total)``; the chunk length is fixed, a
+    multiple of the number of local devices (the point axis is sharded over them)."""
+    ndev = jax.local_device_count()
     chunk = max(1, min(chunk_size, total))
+    chunk = -(-chunk // ndev) * ndev
     return chunk, [(s, min(s + chunk, total)) for s in range(0, total, chunk)]
 
 
@@ -247,8 +250,17 @@ class Plan:
         return None
 
     def jitted(self, stage: str) -> Callable:
+        """``jit(vmap(kernel))``; with several local devices the point axis of a chunk is
+        split over them with ``shard_map``."""
         if stage not in self._jit:
-            self._jit[stage] = jax.jit(jax.vmap(self.kernel(stage)))
+            f = jax.vmap(self.kernel(stage))
+            devices = jax.local_devices()
+            if len(devices) > 1:
+                from jax.sharding import Mesh, PartitionSpec
+
+                spec = PartitionSpec("points")
+                f = jax.shard_map(f, mesh=Mesh(np.array(devices), ("points",)), in_specs=spec, out_specs=spec)
+            self._jit[stage] = jax.jit(f)
         return self._jit[stage]
 
     def groups(self, stage: str, kin=None):
