@@ -1045,6 +1045,8 @@ def _frequency_page(fig, res, chunk, slots, worst):
         if conf is not None and not conf[1][si].all() and "joint" in res.coords:
             where = ", ".join(f"{_pretty(str(j))} = {_num(conf[0][si][i])}{_unit(res, str(j))}"
                               for i, j in enumerate(res.coords["joint"]))
+        elif worst is not None and worst[si] is not None:
+            where = _where_text(res, worst[si][1])
         if gains is not None and not gains[1][si].all() and "gain" in res.coords:
             g = [f"{n} = {_num(gains[0][si][i])}" for i, n in enumerate(res.coords["gain"]) if res.size(str(n)) > 1]
             where += (" · " if where and g else "") + ", ".join(g)

@@ -69,7 +69,7 @@ def _kinematics(w, Q):
     return np.asarray(J), np.asarray(r)
 
 
-def kdm_w1(w, J, chunk=256):
+def kdm_w1(w, J, chunk=24):
     """passivity_index over (configuration, selection) with the modal kernel; chunked."""
     M, B, Kp, Ki = (jnp.asarray(w[k]) for k in ("M", "B", "Kp", "Ki"))
     om = jnp.asarray(w["omega"])
@@ -95,7 +95,7 @@ def kdm_w1(w, J, chunk=256):
     return idx, time.perf_counter() - t0, t_first
 
 
-def kdm_w2(w, J, r, chunk=4096):
+def kdm_w2(w, J, r, chunk=512):
     M, B, Kp, Ki = (jnp.asarray(w[k]) for k in ("M", "B", "Kp", "Ki"))
     De = cl.environment_matrix(0.0, 0.0)
 
@@ -252,12 +252,12 @@ def run_bench(reduced=False, scale=1, control_points=48):
                "ispassive_s_per_system": t_isp,
                "ratio_vs_numpy": t_n1 / t_k1,
                "ratio_vs_control": (evals1 / t_k1) / (len(pts) * len(w["omega"]) / t_c1),
-               "jit_compile_s": max(t_first1 - t_k1 * min(256, len(J)) / len(J), 0.0),
+               "jit_compile_s": max(t_first1 - t_k1 * min(24, len(J)) / len(J), 0.0),
                "max_abs_diff_numpy": float(np.abs(idx_k - idx_n).max()),
                "max_abs_diff_control": float(max(abs(idx_k[c, s] - v) for (c, s), v in zip(pts, idx_c))),
                "gflops": evals1 / t_k1 * FLOPS_W1 / 1e9},
         "W2": {"systems": sys2, "kdm_systems_per_s": sys2 / t_k2, "numpy_systems_per_s": sys2 / t_n2,
-               "ratio_vs_numpy": t_n2 / t_k2, "jit_compile_s": max(t_first2 - t_k2 * min(4096, sys2) / sys2, 0.0),
+               "ratio_vs_numpy": t_n2 / t_k2, "jit_compile_s": max(t_first2 - t_k2 * min(512, sys2) / sys2, 0.0),
                "classes_identical": bool(np.array_equal(c_k.astype(int), c_n.astype(int))),
                "max_abs_diff_alpha": float(np.abs(a_k - a_n).max()),
                "gflops": sys2 / t_k2 * FLOPS_W2 / 1e9},

@@ -58,7 +58,7 @@ class SweepConfig:
     damping: float = 0.0
     rotational_damping: float = 0.0
     omega: np.ndarray | None = None
-    chunk_size: int = 2048
+    chunk_size: int = 512
     controller: tuple = ()  # kind-specific parameters, as (key, value) pairs
     atlas: tuple = ()  # extras for the atlas (kdm_sweep.extras), as (key, bool) pairs
     extras: dict = field(default_factory=dict)
@@ -416,7 +416,7 @@ def parse_sweep(text: str, source: str = "<sweep>") -> SweepConfig:
 
     run = doc.get("run", {})
     _keys(run, "run", ("chunk_size",))
-    chunk = run.get("chunk_size", 2048)
+    chunk = run.get("chunk_size", 512)
     if isinstance(chunk, bool) or not isinstance(chunk, int) or chunk < 1:
         raise ConfigError("run.chunk_size", "must be a positive integer")
 

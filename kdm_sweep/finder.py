@@ -199,7 +199,7 @@ def _check_points(robot: Robot, points, fulcrum: bool) -> list:
     return out
 
 
-def jacobians(robot: Robot, Q, points=None, frames=FRAMES, chunk_size: int = 4096):
+def jacobians(robot: Robot, Q, points=None, frames=FRAMES, chunk_size: int = 512):
     """``{(point, frame): J}`` with J of shape (N, 6, n) over the grid ``Q`` (N, n).
 
     Equal to ``robot.jacobian(q, point, frame)`` at each row of ``Q`` (to rounding);
@@ -251,7 +251,7 @@ def row_residuals(J) -> np.ndarray:
 
 def scan_selections(robot: Robot, Q, points=None, frames=FRAMES, tol: float = C1_TOL, *,
                     require_assumption1: bool = True, rank_tol: float = RANK_TOL,
-                    chunk_size: int = 4096) -> tuple[list[dict], list[dict]]:
+                    chunk_size: int = 512) -> tuple[list[dict], list[dict]]:
     """``(found, near_misses)`` over the configuration grid ``Q`` (N, n).
 
     ``found``: every selection S ≠ I of n components and every point/frame where C1

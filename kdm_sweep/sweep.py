@@ -38,6 +38,10 @@ from . import passivity as pas
 from .config import SweepConfig, parse_sweep, selection_matrix
 
 DEFAULT_OMEGA = np.logspace(-3, 4, 256)
+# Points per jit(vmap) call. jaxlib's batched LAPACK kernels split large batches over the
+# XLA:CPU intra-op pool; several of them running side by side sporadically never finish
+# (docs/notes.md). At 512 points per call that was never seen; at 4096 it was.
+SAFE_CHUNK = 512
 
 
 @dataclass

@@ -34,7 +34,7 @@ from . import admittance as adm
 from . import conditions as cond
 from . import passivity as pas
 from .config import COMPONENTS, IDENTITY_LABEL, all_selections, selection_matrix
-from .sweep import map_grid
+from .sweep import SAFE_CHUNK, map_grid
 
 BAND = 1e-6
 OMEGA = np.logspace(-4, 5, 361)
@@ -141,7 +141,7 @@ def validate_prop2(n_inertias=8, n_gain=6, n=3, seed=0, probe_deltas=(1e-2, 1e-4
         return (num, cond.prop2_analytic(M, B, Kp, Ki), cond.prop2_margin(M, g[2], g[0], g[1]),
                 jnp.linalg.svd(M, compute_uv=False)[0])
 
-    num, ana, margin, smax = (x.reshape(-1) for x in map_grid(kernel, [Ms, G], 4096))
+    num, ana, margin, smax = (x.reshape(-1) for x in map_grid(kernel, [Ms, G], SAFE_CHUNK))
     # probes: ki chosen so that the relative margin of (24) is exactly ±δ
     sig = np.linalg.svd(Ms, compute_uv=False)[:, 0]
     probes = [(m, 0.6, 50.0 * 1.6 / (s * (1 + sign * d)), 50.0)
@@ -231,7 +231,7 @@ def _force_cases(Js, Ms, gains, selections):
         _, _, ok = pas.force_passivity(J, M, B, Kp, Ki, S, om)
         return ok, cond.c1_holds(J, S), cond.prop2_analytic(M, B, Kp, Ki), cond.assumption1(J, S)
 
-    return map_grid(lambda case, S: k(case[0], case[1], case[2], S), [(Js, Ms, gains), Ss], 4096)
+    return map_grid(lambda case, S: k(case[0], case[1], case[2], S), [(Js, Ms, gains), Ss], SAFE_CHUNK)
 
 
 def validate_prop3(n_cases=64, seed=0, **_) -> Report:
