@@ -41,11 +41,19 @@ XLA:CPU specifics, measured on jaxlib 0.10 (they shape the code):
   tracked as structural zeros in the next round (not stored, not read).
 
 Sweeps (:func:`default_sweeps`): 7 for k = 6 (also k = 5), 5 for k = 3, 4; 1 for
-k = 2. Measured against LAPACK on 1e5 random 6×6 matrices per family (Gaussian,
-scales 1e-8..1e8, rank-deficient J A Jᴴ, integer-valued and clustered spectra with
-spacings 1e-3..1e-12): worst ``|Δλ|/max|λ|`` after 5 sweeps 1e-8 (clusters),
-after 6 sweeps 5e-15 (1.4e-13 in the 1e-6 cluster family on one seed), after 7
-sweeps 3e-15 in every family (the rounding floor; more sweeps change nothing).
+k = 2. Measured for k = 6 against LAPACK (``numpy.linalg.eigvalsh``), worst
+``|Δλ_min|, |Δλ_max|`` over ``max|λ|``: 5 sweeps reach the rounding floor (~2e-15)
+for Gaussian, 1e-8..1e8-scaled, integer-spectrum and rank-deficient J A Jᴴ
+matrices but leave up to 1e-8 on clustered spectra; 6 sweeps leave up to 5e-12
+on clustered spectra (2^19 samples, cluster widths 1e-12..1e-2); 7 sweeps give
+<= 3.6e-15 (|Δν| <= 2.5e-15) in every family tested (2^19 samples each), and
+more sweeps change nothing. ``sweeps=5`` is ~1.35x faster where spectra are
+known not to cluster. For PSD J A Jᴴ (λ_min = 0 exactly) |ν| <= 7.4e-16 over
+2e5 samples (LAPACK: 5.9e-16).
+
+Throughput (2 cores, k = 6, complex): ~0.28 M matrices/s unloaded with chunks of
+2^14 through one jitted shape (see :func:`normalized_min_eig_fast_chunked`); the
+whole 2^20 batch in one call is ~0.6x of that (arrays fall out of cache).
 """
 
 from __future__ import annotations

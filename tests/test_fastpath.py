@@ -267,3 +267,12 @@ def test_sweep_count_matters():
     rlo, _, scale, _ = _ref(H)
     assert np.max(np.abs(np.asarray(lo) - rlo) / scale) > 1e-6
     assert fp.default_sweeps(6) == fp.DEFAULT_SWEEPS == 7
+
+
+def test_symmetrize_false_reads_upper_triangle():
+    rng = np.random.default_rng(9)
+    X = rng.normal(size=(512, 3, 3)) + 1j * rng.normal(size=(512, 3, 3))
+    lo, hi = _ext(jnp.asarray(X), symmetrize=False)
+    lam = np.linalg.eigvalsh(X, UPLO="U")  # upper triangle, real part of the diagonal
+    np.testing.assert_allclose(np.asarray(lo), lam[:, 0], rtol=0, atol=1e-13 * np.abs(lam).max())
+    np.testing.assert_allclose(np.asarray(hi), lam[:, -1], rtol=0, atol=1e-13 * np.abs(lam).max())
