@@ -70,7 +70,7 @@ def test_malformed_toml():
 
 def test_missing_joint_axis_and_pairs():
     assert "axes.d4: missing" in err(PAPER.replace("d4 = [0.08]\n", ""))
-    assert "axes.stiffness: contact and stiffness go together" in err(PAPER.replace("stiffness = [1000.0]\n", ""))
+    assert "axes.stiffness: contact and stiffness go together" in err("\n".join(l for l in PAPER.splitlines() if not l.startswith("stiffness =")))
 
 
 def test_inertia_constant_must_be_spd():
