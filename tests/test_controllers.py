@@ -44,7 +44,7 @@ from kdm_sweep.config import ConfigError
 from kdm_sweep.robots import MC2E
 from kdm_sweep.sweep import Plan
 
-from helpers import ROOT
+from helpers import ROOT, shrink
 
 SEED = 4652
 COMPONENTS = ("fx", "fy", "fz", "mx", "my", "mz")
@@ -294,15 +294,7 @@ def _sweep_text(kind, extra="", **axes):
     text = (ROOT / "sweeps" / "paper_mc2e.toml").read_text()
     assert 'kind = "force"' in text
     text = text.replace('kind = "force"', f'kind = "{kind}"' + (f"\n{extra}" if extra else ""))
-    lines = text.splitlines()
-    for key, value in axes.items():
-        for i, line in enumerate(lines):
-            if line.split("=")[0].strip() == key:
-                lines[i] = f"{key} = {value}"
-                break
-        else:
-            raise KeyError(key)
-    return "\n".join(lines) + "\n"
+    return shrink(text, **axes)
 
 
 @pytest.mark.parametrize("q", CONFIGS)
