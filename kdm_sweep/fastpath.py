@@ -53,7 +53,8 @@ known not to cluster. For PSD J A Jᴴ (λ_min = 0 exactly) |ν| <= 7.4e-16 over
 
 Throughput (2 cores, k = 6, complex): ~0.28 M matrices/s unloaded with chunks of
 2^14 through one jitted shape (see :func:`normalized_min_eig_fast_chunked`); the
-whole 2^20 batch in one call is ~0.6x of that (arrays fall out of cache).
+whole 2^20 batch in one call is ~0.8x of that (arrays fall out of cache). Under CPU
+contention it drops most (it needs both cores), e.g. to ~0.18 M/s at load ~5.
 """
 
 from __future__ import annotations

@@ -180,6 +180,8 @@ def test_nan_propagates(families):
     keep = np.ones(N, bool)
     keep[[5, 7]] = False
     np.testing.assert_array_equal(lo2[keep], lo[keep])
+    nu = fp.normalized_min_eig_fast_chunked(Hn, chunk=N)
+    assert np.isnan(nu[5]) and np.isnan(nu[7]) and not np.isnan(nu[keep]).any()
 
 
 def test_real_symmetric_variant():
