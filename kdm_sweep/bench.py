@@ -30,6 +30,7 @@ import numpy as np
 
 from . import closed_loop as cl
 from . import passivity as pas
+from . import sweep
 from .config import all_selections, selection_matrix
 from .robots import MC2E
 
@@ -69,30 +70,29 @@ def _kinematics(w, Q):
     return np.asarray(J), np.asarray(r)
 
 
-def kdm_w1(w, J, chunk=24):
-    """passivity_index over (configuration, selection) with the modal kernel; chunked."""
+def kdm_w1(w, J, lanes=None):
+    """passivity_index over (configuration, selection): :func:`kdm_sweep.passivity.force_nu`
+    (the sweep's kernel), compiled and batched as the sweep does."""
     M, B, Kp, Ki = (jnp.asarray(w[k]) for k in ("M", "B", "Kp", "Ki"))
     om = jnp.asarray(w["omega"])
-
-    def point(J_, S):
-        H = pas.force_hermitian_modal(pas.force_modal_factors(J_, M, B, Kp, Ki, S), om)
-        return jnp.min(pas.normalized_min_eig(H))
-
-    f = jax.jit(jax.vmap(jax.vmap(point, in_axes=(None, 0)), in_axes=(0, None)))
-    S = jnp.asarray(w["S"])
-    chunk = min(chunk, len(J))
+    f = sweep.compile_points(lambda J_, S: jnp.min(pas.force_nu(J_, M, B, Kp, Ki, S, om)))
+    ndev = jax.local_device_count()
+    batch = ndev * max(1, (lanes or sweep.LANES_PER_DEVICE) // len(om))
+    Ns = len(w["S"])
+    Jp, Sp = np.repeat(J, Ns, axis=0), np.tile(w["S"], (len(J), 1, 1))  # (config, selection) points
     t0 = time.perf_counter()
-    jax.block_until_ready(f(jnp.asarray(J[:chunk]), S))
+    jax.block_until_ready(f(jnp.asarray(Jp[:batch]), jnp.asarray(Sp[:batch])))
     t_first = time.perf_counter() - t0
     t0 = time.perf_counter()
     out = []
-    for s in range(0, len(J), chunk):
-        Jc = J[s:s + chunk]
-        if len(Jc) < chunk:
-            Jc = np.concatenate([Jc, np.repeat(Jc[-1:], chunk - len(Jc), 0)])
-        out.append(np.asarray(f(jnp.asarray(Jc), S)))
-    idx = np.concatenate(out)[: len(J)]
-    return idx, time.perf_counter() - t0, t_first
+    for s in range(0, len(Jp), batch):
+        Jc, Sc = Jp[s:s + batch], Sp[s:s + batch]
+        pad = batch - len(Jc)
+        if pad:
+            Jc, Sc = np.concatenate([Jc, np.repeat(Jc[-1:], pad, 0)]), np.concatenate([Sc, np.repeat(Sc[-1:], pad, 0)])
+        out.append(np.asarray(f(jnp.asarray(Jc), jnp.asarray(Sc)))[: batch - pad])
+    idx = np.concatenate(out).reshape(len(J), Ns)
+    return idx, time.perf_counter() - t0, t_first, batch
 
 
 def kdm_w2(w, J, r, chunk=512):
@@ -235,7 +235,7 @@ def run_bench(reduced=False, scale=1, control_points=48):
     J2, r2 = _kinematics(w, w["Q2"])
     t_kin = time.perf_counter() - t0
     evals1 = len(J) * len(w["S"]) * len(w["omega"])
-    idx_k, t_k1, t_first1 = kdm_w1(w, J)
+    idx_k, t_k1, t_first1, batch1 = kdm_w1(w, J)
     idx_n, t_n1 = numpy_w1(w, J)
     rng = np.random.default_rng(0)
     pts = [(int(rng.integers(len(J))), int(rng.integers(len(w["S"])))) for _ in range(control_points)]
@@ -252,7 +252,7 @@ def run_bench(reduced=False, scale=1, control_points=48):
                "ispassive_s_per_system": t_isp,
                "ratio_vs_numpy": t_n1 / t_k1,
                "ratio_vs_control": (evals1 / t_k1) / (len(pts) * len(w["omega"]) / t_c1),
-               "jit_compile_s": max(t_first1 - t_k1 * min(24, len(J)) / len(J), 0.0),
+               "jit_compile_s": max(t_first1 - t_k1 * batch1 / (len(J) * len(w["S"])), 0.0),
                "max_abs_diff_numpy": float(np.abs(idx_k - idx_n).max()),
                "max_abs_diff_control": float(max(abs(idx_k[c, s] - v) for (c, s), v in zip(pts, idx_c))),
                "gflops": evals1 / t_k1 * FLOPS_W1 / 1e9},

@@ -66,6 +66,11 @@ def client_for(scheduler: str | None = None, workers: int | None = None):
         raise ImportError("Dask is not installed: pip install 'kdm-sweep[dask]'") from None
     if scheduler:
         return Client(scheduler, timeout="30s")
+    import os
+
+    ncpu = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    per_worker = max(1, ncpu // max(1, workers or ncpu))  # host XLA devices per worker (see __init__)
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                           host="127.0.0.1", dashboard_address=None)
+                           host="127.0.0.1", dashboard_address=None,
+                           env={"KDM_SWEEP_CPU_DEVICES": str(per_worker)})
     return Client(cluster)

@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 
 from . import admittance as adm
+from . import spectral
 
 DEFAULT_TOL = 1e-9
 
@@ -65,9 +66,27 @@ def grid_index(nu, omega):
     return nu[k], omega[k]
 
 
+def force_nu(J, M, B, Kp, Ki, S, omega):
+    """``ν(ω)`` of ``Y_w`` (32) on the grid ``omega``.
+
+    ``n <= 3``: the structured path of :mod:`kdm_sweep.spectral` (``H`` has a zero
+    ``(6-n)`` block in the basis of ``range(J)``; extremes by Laguerre + Newton, no
+    eigen-decomposition); otherwise ``eigvalsh`` of the modal ``H(ω)``.
+    """
+    modal = force_modal_factors(J, M, B, Kp, Ki, S)
+    if J.shape[1] <= spectral.MAX_N:
+        return spectral.force_nu(spectral.force_block_factors(modal, J), omega)
+    return normalized_min_eig(force_hermitian_modal(modal, omega))
+
+
+def force_nu_reference(J, M, B, Kp, Ki, S, omega):
+    """``ν(ω)`` of ``Y_w`` by ``eigvalsh`` of ``H(ω)`` (the straightforward path)."""
+    return normalized_min_eig(force_hermitian_modal(force_modal_factors(J, M, B, Kp, Ki, S), omega))
+
+
 def force_passivity(J, M, B, Kp, Ki, S, omega, tol=DEFAULT_TOL):
     """``(passivity_index, passivity_omega, passive)`` of ``Y_w`` (32) (modal evaluation)."""
-    nu = normalized_min_eig(force_hermitian_modal(force_modal_factors(J, M, B, Kp, Ki, S), omega))
+    nu = force_nu(J, M, B, Kp, Ki, S, omega)
     idx, w = grid_index(nu, omega)
     ok = property1(adm.finite_poles(M, B), adm.force_residue0(J, B, Ki, S),
                    adm.force_markov(J, M, Kp, S), idx, tol)

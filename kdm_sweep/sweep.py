@@ -42,6 +42,9 @@ DEFAULT_OMEGA = np.logspace(-3, 4, 256)
 # XLA:CPU intra-op pool; several of them running side by side sporadically never finish
 # (docs/notes.md). At 512 points per call that was never seen; at 4096 it was.
 SAFE_CHUNK = 512
+# (point, ω) lanes per device in one call of the passivity kernel (measured best on
+# XLA:CPU for W1: ~5k; 2x larger calls were ~1.3x slower).
+LANES_PER_DEVICE = 6144
 
 
 @dataclass
@@ -108,15 +111,34 @@ def chunk_bounds(total: int, chunk_size: int):
     return chunk, [(s, min(s + chunk, total)) for s in range(0, total, chunk)]
 
 
-def eval_chunk(fn, groups, sizes, start, stop, chunk):
-    """Outputs of the jitted ``fn`` on flat points ``start:stop`` (padded to ``chunk``)."""
-    idx = np.arange(start, stop)
-    if len(idx) < chunk:
-        idx = np.concatenate([idx, np.full(chunk - len(idx), idx[-1])])
-    multi = np.unravel_index(idx, sizes)
-    args = [jax.tree_util.tree_map(lambda a, m=m: a[m], g) for g, m in zip(groups, multi)]
-    res = fn(*args)
-    return [np.asarray(r)[: stop - start] for r in jax.tree_util.tree_leaves(res)]
+def compile_points(kernel: Callable) -> Callable:
+    """``jit(vmap(kernel))`` over a leading point axis; with several local devices that
+    axis is split over them with ``shard_map`` (the length must be a multiple)."""
+    f = jax.vmap(kernel)
+    devices = jax.local_devices()
+    if len(devices) > 1:
+        from jax.sharding import Mesh, PartitionSpec
+
+        spec = PartitionSpec("points")
+        f = jax.shard_map(f, mesh=Mesh(np.array(devices), ("points",)), in_specs=spec, out_specs=spec,
+                          check_vma=False)  # while-loop carries start replicated
+    return jax.jit(f)
+
+
+def eval_chunk(fn, groups, sizes, start, stop, chunk, batch=None):
+    """Outputs of the jitted ``fn`` on flat points ``start:stop``, in calls of ``batch``
+    points (default ``chunk``), the last one padded (one compiled shape)."""
+    batch = batch or chunk
+    parts = []
+    for s in range(start, stop, batch):
+        e = min(s + batch, stop)
+        idx = np.arange(s, e)
+        if len(idx) < batch:
+            idx = np.concatenate([idx, np.full(batch - len(idx), idx[-1])])
+        multi = np.unravel_index(idx, sizes)
+        args = [jax.tree_util.tree_map(lambda a, m=m: a[m], g) for g, m in zip(groups, multi)]
+        parts.append([np.asarray(r)[: e - s] for r in jax.tree_util.tree_leaves(fn(*args))])
+    return [np.concatenate(col, axis=0) for col in zip(*parts)]
 
 
 def assemble(parts, sizes):
@@ -257,14 +279,7 @@ class Plan:
         """``jit(vmap(kernel))``; with several local devices the point axis of a chunk is
         split over them with ``shard_map``."""
         if stage not in self._jit:
-            f = jax.vmap(self.kernel(stage))
-            devices = jax.local_devices()
-            if len(devices) > 1:
-                from jax.sharding import Mesh, PartitionSpec
-
-                spec = PartitionSpec("points")
-                f = jax.shard_map(f, mesh=Mesh(np.array(devices), ("points",)), in_specs=spec, out_specs=spec)
-            self._jit[stage] = jax.jit(f)
+            self._jit[stage] = compile_points(self.kernel(stage))
         return self._jit[stage]
 
     def groups(self, stage: str, kin=None):
@@ -288,11 +303,23 @@ class Plan:
     def total_points(self) -> int:
         return sum(math.prod(self.sizes(s)) for s in self.stages)
 
+    def batch(self, stage: str) -> int | None:
+        """Points per jitted call. The passivity kernel evaluates every ω of a point, in
+        while loops that run to the slowest lane of the call: calls of about
+        ``LANES_PER_DEVICE`` (point, ω) lanes per device keep them in cache and short."""
+        if stage != "passivity":
+            return None
+        ndev = jax.local_device_count()
+        chunk, _ = self.bounds(stage)
+        per_dev = max(1, LANES_PER_DEVICE // max(1, len(self.omega)))
+        return min(chunk, ndev * per_dev)
+
     def run_chunk(self, stage: str, k: int, kin=None):
         """The outputs of chunk ``k`` of a stage (a list of numpy arrays)."""
         chunk, bounds = self.bounds(stage)
         start, stop = bounds[k]
-        return eval_chunk(self.jitted(stage), self.groups(stage, kin), self.sizes(stage), start, stop, chunk)
+        return eval_chunk(self.jitted(stage), self.groups(stage, kin), self.sizes(stage), start, stop, chunk,
+                          self.batch(stage))
 
 
 class LocalExecutor:
