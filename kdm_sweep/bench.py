@@ -11,10 +11,13 @@ Peers: the same maths with NumPy on stacked arrays (``np.linalg.solve`` /
 ``eigvalsh`` / ``eigvals`` on (..., k, k) stacks), and python-control per system
 (``ss(...).frequency_response`` and ``ispassive``) on a subset, reported per system.
 
-FLOP count per W1 evaluation (documented, nominal): forming ``Y(jω)`` in modal form,
-6·6·n complex multiply-adds (8 flops each) = 864 for n = 3, plus a Hermitian 6×6
-eigenvalue problem counted as (16/3)·k³ ≈ 1,152 real flops (complex Householder
-tridiagonalisation) = 2,016 flops. Per W2 system: forming A (≈ 2·(6·6·n + 6·n·n)·2 ≈
+FLOP count per W1 evaluation (documented, nominal, for kdm_sweep's structured path of
+:mod:`kdm_sweep.spectral`, n = 3): forming ``A``, ``C``, ``G = C Cᴴ`` from the modal
+factors ≈ 420; scaling and the sextic ``q`` ≈ 220; two inertia tests ≈ 120; Laguerre
+steps ≈ 48 each, ≈ 12 per evaluation (mean over W1, both extremes) ≈ 580; Newton
+polish ≈ 120 each, ≈ 2 per evaluation ≈ 240: ``FLOPS_W1 = 1,580``. (The
+straightforward route, a solve per ω and a Hermitian 6×6 ``eigvalsh``, is ≈ 2,000
+flops of LAPACK-counted work, and ~1/12 of the speed.) Per W2 system: forming A (≈ 2·(6·6·n + 6·n·n)·2 ≈
 1,300) plus a nonsymmetric 9×9 eigenvalue problem counted as 10·k³ ≈ 7,290 flops.
 """
 
@@ -34,7 +37,7 @@ from . import sweep
 from .config import all_selections, selection_matrix
 from .robots import MC2E
 
-FLOPS_W1 = 864 + 1152
+FLOPS_W1 = 420 + 220 + 120 + 580 + 240
 FLOPS_W2 = 1300 + 7290
 
 

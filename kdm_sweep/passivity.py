@@ -42,12 +42,29 @@ def nu_curve(Y_of_s, omega):
     return normalized_min_eig(hermitian_part(Ys))
 
 
+def positive_definite(H, shift=0.0):
+    """True where the Hermitian ``H + shift I`` is positive definite: every pivot of its
+    ``LDLᴴ`` factorisation (unrolled, no pivoting) is > 0 (Sylvester's law of inertia).
+    Only a sign is needed, so no eigenvalues are computed."""
+    k = H.shape[-1]
+    a = [[H[i, j] for j in range(k)] for i in range(k)]
+    d, L, ok = [], {}, True
+    for j in range(k):
+        dj = jnp.real(a[j][j]) + shift - sum(jnp.real(L[j, m] * jnp.conj(L[j, m])) * d[m] for m in range(j))
+        d.append(dj)
+        ok = ok & (dj > 0)
+        for i in range(j + 1, k):
+            L[i, j] = (a[i][j] - sum(L[i, m] * jnp.conj(L[j, m]) * d[m] for m in range(j))) / dj
+    return ok
+
+
 def hermitian_psd(K, tol=DEFAULT_TOL):
-    """True where ``K`` is Hermitian and PSD, both to ``tol`` relative to ``max|K|``."""
-    scale = jnp.maximum(jnp.max(jnp.abs(K)), jnp.finfo(jnp.float64).tiny)
-    herm = jnp.max(jnp.abs(K - jnp.conj(K.T))) <= tol * scale
-    lam = jnp.linalg.eigvalsh(0.5 * (K + jnp.conj(K.T)))
-    return herm & (lam[0] >= -tol * scale)
+    """True where ``K`` is Hermitian and PSD, both to ``tol`` relative to ``max|K|``:
+    ``λ_min(sym K) >= -tol max|K|``, tested as ``sym K + tol max|K| I ≻ 0``."""
+    top = jnp.max(jnp.abs(K))
+    scale = jnp.where(top > 0, top, 1.0)
+    herm = jnp.max(jnp.abs(K - jnp.conj(K.T))) <= tol * top
+    return herm & (positive_definite(0.5 * (K + jnp.conj(K.T)) / scale, tol) | (top == 0))
 
 
 def property1(poles, residue0, markov, index, tol=DEFAULT_TOL):
@@ -67,7 +84,7 @@ def grid_index(nu, omega):
 
 
 def force_nu(J, M, B, Kp, Ki, S, omega):
-    """``ν(ω)`` of ``Y_w`` (32) on the grid ``omega``.
+    """``ν(ω)`` of ``Y_w`` (32) on the grid ``omega`` (as in :func:`force_passivity`).
 
     ``n <= 3``: the structured path of :mod:`kdm_sweep.spectral` (``H`` has a zero
     ``(6-n)`` block in the basis of ``range(J)``; extremes by Laguerre + Newton, no
@@ -86,10 +103,14 @@ def force_nu_reference(J, M, B, Kp, Ki, S, omega):
 
 def force_passivity(J, M, B, Kp, Ki, S, omega, tol=DEFAULT_TOL):
     """``(passivity_index, passivity_omega, passive)`` of ``Y_w`` (32) (modal evaluation)."""
-    nu = force_nu(J, M, B, Kp, Ki, S, omega)
+    modal = force_modal_factors(J, M, B, Kp, Ki, S)
+    if J.shape[1] <= spectral.MAX_N:
+        nu = spectral.force_nu(spectral.force_block_factors(modal, J), omega)
+    else:
+        nu = normalized_min_eig(force_hermitian_modal(modal, omega))
     idx, w = grid_index(nu, omega)
-    ok = property1(adm.finite_poles(M, B), adm.force_residue0(J, B, Ki, S),
-                   adm.force_markov(J, M, Kp, S), idx, tol)
+    poles = -1.0 / modal[0] + 0j  # det(Ms + B) = 0 <=> s = -1/λ, λ = eig(L^-1 M L^-T) > 0
+    ok = property1(poles, adm.force_residue0(J, B, Ki, S), adm.force_markov(J, M, Kp, S), idx, tol)
     return idx, w, ok
 
 

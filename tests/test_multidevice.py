@@ -25,10 +25,9 @@ def test_two_host_devices_match_one(tmp_path):
     outs = {}
     for ndev in (1, 2):
         env = dict(os.environ)
-        flags = "--xla_cpu_enable_concurrency_optimized_scheduler=false"
-        if ndev == 2:
-            flags += " --xla_force_host_platform_device_count=2"
-        env["XLA_FLAGS"] = flags
+        # one device: KDM_SWEEP_CPU_DEVICES=1 (import kdm_sweep otherwise takes one per core)
+        env["XLA_FLAGS"] = "--xla_cpu_enable_concurrency_optimized_scheduler=false"
+        env["KDM_SWEEP_CPU_DEVICES"] = str(ndev)
         out = tmp_path / f"r{ndev}.npz"
         subprocess.run([sys.executable, "-c", script, str(out)], check=True, env=env, cwd=ROOT)
         outs[ndev] = dict(np.load(out))
