@@ -17,8 +17,11 @@ factors ≈ 420; scaling and the sextic ``q`` ≈ 220; two inertia tests ≈ 120
 steps ≈ 48 each, ≈ 12 per evaluation (mean over W1, both extremes) ≈ 580; Newton
 polish ≈ 120 each, ≈ 2 per evaluation ≈ 240: ``FLOPS_W1 = 1,580``. (The
 straightforward route, a solve per ω and a Hermitian 6×6 ``eigvalsh``, is ≈ 2,000
-flops of LAPACK-counted work, and ~1/12 of the speed.) Per W2 system: forming A (≈ 2·(6·6·n + 6·n·n)·2 ≈
-1,300) plus a nonsymmetric 9×9 eigenvalue problem counted as 10·k³ ≈ 7,290 flops.
+flops of LAPACK-counted work, and ~1/12 of the speed.) Per W2 system, for the
+characteristic-polynomial path of :mod:`kdm_sweep.hurwitz` (n = 3, degree 9): the pencil
+and its determinant with the cancellation bound ≈ 1,000; 16 Graeffe steps ≈ 1,600;
+34 Routh tests (Taylor shift + array) ≈ 200 each ≈ 6,800; Newton on Orlando's product
+≈ 600: ``FLOPS_W2 = 10,000``.
 """
 
 from __future__ import annotations
@@ -32,13 +35,15 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import closed_loop as cl
+from . import hurwitz
 from . import passivity as pas
 from . import sweep
 from .config import all_selections, selection_matrix
 from .robots import MC2E
 
 FLOPS_W1 = 420 + 220 + 120 + 580 + 240
-FLOPS_W2 = 1300 + 7290
+FLOPS_W2 = 1000 + 1600 + 6800 + 600
+W2_BATCH = 8192  # systems per call (measured best: 4096 ~10 % and 16384 ~4 % slower)
 
 
 def workload(scale: int = 1, reduced: bool = False):
@@ -78,7 +83,11 @@ def kdm_w1(w, J, lanes=None):
     (the sweep's kernel), compiled and batched as the sweep does."""
     M, B, Kp, Ki = (jnp.asarray(w[k]) for k in ("M", "B", "Kp", "Ki"))
     om = jnp.asarray(w["omega"])
-    f = sweep.compile_points(lambda J_, S: jnp.min(pas.force_nu(J_, M, B, Kp, Ki, S, om)))
+    def fast(J_, S):
+        nu, ok = pas.force_nu_fast(J_, M, B, Kp, Ki, S, om)
+        return jnp.min(nu), jnp.all(ok)
+
+    f = sweep.compile_points(fast, lambda J_, S: (jnp.min(pas.force_nu_reference(J_, M, B, Kp, Ki, S, om)),))
     ndev = jax.local_device_count()
     batch = ndev * max(1, (lanes or sweep.LANES_PER_DEVICE) // len(om))
     Ns = len(w["S"])
@@ -93,32 +102,34 @@ def kdm_w1(w, J, lanes=None):
         pad = batch - len(Jc)
         if pad:
             Jc, Sc = np.concatenate([Jc, np.repeat(Jc[-1:], pad, 0)]), np.concatenate([Sc, np.repeat(Sc[-1:], pad, 0)])
-        out.append(np.asarray(f(jnp.asarray(Jc), jnp.asarray(Sc)))[: batch - pad])
+        out.append(np.asarray(f(jnp.asarray(Jc), jnp.asarray(Sc))[0])[: batch - pad])
     idx = np.concatenate(out).reshape(len(J), Ns)
     return idx, time.perf_counter() - t0, t_first, batch
 
 
-def kdm_w2(w, J, r, chunk=512):
+def kdm_w2(w, J, r, chunk=None):
+    """Spectral abscissa and class over (configuration, selection, contact, stiffness):
+    the sweep's closed-loop kernel (:func:`kdm_sweep.hurwitz.force_abscissa_class`)."""
     M, B, Kp, Ki = (jnp.asarray(w[k]) for k in ("M", "B", "Kp", "Ki"))
     De = cl.environment_matrix(0.0, 0.0)
 
     def point(J_, r_, S, k):
-        A = cl.force_state_matrix(J_, M, B, Kp, Ki, S, r_, cl.environment_matrix(k, 0.0), De)
-        a, lm = cl.spectral_abscissa(A)
-        return a, cl.stability_class(a, lm)
+        a, _, c = hurwitz.force_abscissa_class(J_, M, B, Kp, Ki, S, r_, cl.environment_matrix(k, 0.0), De)
+        return a, c
 
     Nc, Ns, Nct, Nk = len(J), len(w["S"]), len(w["contacts"]), len(w["K"])
     grid = np.stack([g.ravel() for g in np.meshgrid(np.arange(Nc), np.arange(Ns), np.arange(Nct), np.arange(Nk),
                                                     indexing="ij")], -1)
-    f = jax.jit(jax.vmap(point))
+    f = sweep.compile_points(point)
     S, K = w["S"], w["K"]
+    ndev = jax.local_device_count()
+    chunk = -(-min(chunk or W2_BATCH, len(grid)) // ndev) * ndev
 
     def run_chunk(g):
         return f(jnp.asarray(J[g[:, 0]]), jnp.asarray(r[g[:, 0], g[:, 2]]), jnp.asarray(S[g[:, 1]]), jnp.asarray(K[g[:, 3]]))
 
-    chunk = min(chunk, len(grid))
     t0 = time.perf_counter()
-    jax.block_until_ready(run_chunk(grid[:chunk]))
+    jax.block_until_ready(run_chunk(np.resize(grid, (chunk, 4))))
     t_first = time.perf_counter() - t0
     t0 = time.perf_counter()
     alphas, classes = [], []
@@ -130,7 +141,7 @@ def kdm_w2(w, J, r, chunk=512):
         a, c = run_chunk(g)
         alphas.append(np.asarray(a)[: chunk - pad])
         classes.append(np.asarray(c)[: chunk - pad])
-    return np.concatenate(alphas), np.concatenate(classes), time.perf_counter() - t0, t_first, grid
+    return np.concatenate(alphas), np.concatenate(classes), time.perf_counter() - t0, t_first, grid, chunk
 
 
 # --------------------------------------------------------------------------- NumPy peer
@@ -243,7 +254,7 @@ def run_bench(reduced=False, scale=1, control_points=48):
     rng = np.random.default_rng(0)
     pts = [(int(rng.integers(len(J))), int(rng.integers(len(w["S"])))) for _ in range(control_points)]
     idx_c, t_c1, t_isp = control_w1(w, J, pts)
-    a_k, c_k, t_k2, t_first2, grid = kdm_w2(w, J2, r2)
+    a_k, c_k, t_k2, t_first2, grid, batch2 = kdm_w2(w, J2, r2)
     a_n, c_n, t_n2 = numpy_w2(w, J2, r2, grid)
     rate = matmul_rate()
     sys2 = len(grid)
@@ -260,7 +271,7 @@ def run_bench(reduced=False, scale=1, control_points=48):
                "max_abs_diff_control": float(max(abs(idx_k[c, s] - v) for (c, s), v in zip(pts, idx_c))),
                "gflops": evals1 / t_k1 * FLOPS_W1 / 1e9},
         "W2": {"systems": sys2, "kdm_systems_per_s": sys2 / t_k2, "numpy_systems_per_s": sys2 / t_n2,
-               "ratio_vs_numpy": t_n2 / t_k2, "jit_compile_s": max(t_first2 - t_k2 * min(512, sys2) / sys2, 0.0),
+               "ratio_vs_numpy": t_n2 / t_k2, "jit_compile_s": max(t_first2 - t_k2 * batch2 / sys2, 0.0),
                "classes_identical": bool(np.array_equal(c_k.astype(int), c_n.astype(int))),
                "max_abs_diff_alpha": float(np.abs(a_k - a_n).max()),
                "gflops": sys2 / t_k2 * FLOPS_W2 / 1e9},

@@ -84,16 +84,25 @@ def grid_index(nu, omega):
 
 
 def force_nu(J, M, B, Kp, Ki, S, omega):
-    """``ν(ω)`` of ``Y_w`` (32) on the grid ``omega`` (as in :func:`force_passivity`).
+    """``ν(ω)`` of ``Y_w`` (32) on the grid ``omega``: the structured path of
+    :mod:`kdm_sweep.spectral` where its inertia check certifies it (n <= 3), else
+    ``eigvalsh``. (Per point both are evaluated; the sweep avoids that with
+    :func:`force_passivity_fast` and a batch-level fallback.)"""
+    nu, ok = force_nu_fast(J, M, B, Kp, Ki, S, omega)
+    return jnp.where(jnp.all(ok), nu, force_nu_reference(J, M, B, Kp, Ki, S, omega))
 
-    ``n <= 3``: the structured path of :mod:`kdm_sweep.spectral` (``H`` has a zero
-    ``(6-n)`` block in the basis of ``range(J)``; extremes by Laguerre + Newton, no
-    eigen-decomposition); otherwise ``eigvalsh`` of the modal ``H(ω)``.
+
+def force_nu_fast(J, M, B, Kp, Ki, S, omega):
+    """``(ν(ω), verified)`` by the structured path (n <= 3; otherwise eigvalsh, verified).
+
+    ``H`` has a zero ``(6-n)`` block in the basis of ``range(J)``; extremes by Laguerre
+    on ``det(x² I - x A - G)`` + Newton on the Schur complement, no eigen-decomposition;
+    ``verified``: both extremes within 1e-10 ``||H||_F`` by inertia tests.
     """
     modal = force_modal_factors(J, M, B, Kp, Ki, S)
     if J.shape[1] <= spectral.MAX_N:
-        return spectral.force_nu(spectral.force_block_factors(modal, J), omega)
-    return normalized_min_eig(force_hermitian_modal(modal, omega))
+        return spectral.force_nu_checked(spectral.force_block_factors(modal, J), omega)
+    return normalized_min_eig(force_hermitian_modal(modal, omega)), jnp.ones(omega.shape, bool)
 
 
 def force_nu_reference(J, M, B, Kp, Ki, S, omega):
@@ -101,17 +110,36 @@ def force_nu_reference(J, M, B, Kp, Ki, S, omega):
     return normalized_min_eig(force_hermitian_modal(force_modal_factors(J, M, B, Kp, Ki, S), omega))
 
 
-def force_passivity(J, M, B, Kp, Ki, S, omega, tol=DEFAULT_TOL):
-    """``(passivity_index, passivity_omega, passive)`` of ``Y_w`` (32) (modal evaluation)."""
-    modal = force_modal_factors(J, M, B, Kp, Ki, S)
-    if J.shape[1] <= spectral.MAX_N:
-        nu = spectral.force_nu(spectral.force_block_factors(modal, J), omega)
-    else:
-        nu = normalized_min_eig(force_hermitian_modal(modal, omega))
+def _force_verdict(nu, modal, J, M, B, Kp, Ki, S, omega, tol):
     idx, w = grid_index(nu, omega)
     poles = -1.0 / modal[0] + 0j  # det(Ms + B) = 0 <=> s = -1/λ, λ = eig(L^-1 M L^-T) > 0
     ok = property1(poles, adm.force_residue0(J, B, Ki, S), adm.force_markov(J, M, Kp, S), idx, tol)
     return idx, w, ok
+
+
+def force_passivity_fast(J, M, B, Kp, Ki, S, omega, tol=DEFAULT_TOL):
+    """``(passivity_index, passivity_omega, passive, verified)`` of ``Y_w`` (32) by the
+    structured path; where ``verified`` is False use :func:`force_passivity_reference`."""
+    modal = force_modal_factors(J, M, B, Kp, Ki, S)
+    if J.shape[1] <= spectral.MAX_N:
+        nu, ok = spectral.force_nu_checked(spectral.force_block_factors(modal, J), omega)
+    else:
+        nu, ok = normalized_min_eig(force_hermitian_modal(modal, omega)), jnp.ones(omega.shape, bool)
+    return (*_force_verdict(nu, modal, J, M, B, Kp, Ki, S, omega, tol), jnp.all(ok))
+
+
+def force_passivity_reference(J, M, B, Kp, Ki, S, omega, tol=DEFAULT_TOL):
+    """``(passivity_index, passivity_omega, passive)`` of ``Y_w`` with ``eigvalsh``."""
+    modal = force_modal_factors(J, M, B, Kp, Ki, S)
+    nu = normalized_min_eig(force_hermitian_modal(modal, omega))
+    return _force_verdict(nu, modal, J, M, B, Kp, Ki, S, omega, tol)
+
+
+def force_passivity(J, M, B, Kp, Ki, S, omega, tol=DEFAULT_TOL):
+    """``(passivity_index, passivity_omega, passive)`` of ``Y_w`` (32) (modal evaluation)."""
+    *fast, good = force_passivity_fast(J, M, B, Kp, Ki, S, omega, tol)
+    ref = force_passivity_reference(J, M, B, Kp, Ki, S, omega, tol)
+    return tuple(jnp.where(good, f, r) for f, r in zip(fast, ref))
 
 
 def joint_torque_passivity(M, B, Kp, Ki, omega, tol=DEFAULT_TOL):

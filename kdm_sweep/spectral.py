@@ -43,16 +43,19 @@ import itertools
 import jax
 import jax.numpy as jnp
 
-__all__ = ["MAX_N", "block_form", "block_charpoly", "block_extremes", "block_nu", "force_nu",
+__all__ = ["MAX_N", "block_form", "block_charpoly", "block_extremes", "block_extremes_checked", "block_nu",
+           "force_nu", "force_nu_checked",
            "force_block_factors", "force_block"]
 
 MAX_N = 3
 TAU = 1e-14  # zero-cluster inertia test, relative to ||H||_F
 LAGUERRE_TOL = 1e-8  # relative step that ends the polynomial phase
-NEWTON_TOL = 1e-10  # relative step that ends the polish (error ≤ step, or step²/gap)
+NEWTON_TOL = 1e-12  # relative step that ends the polish (error ≤ step, or step²/gap)
+VERIFY_TOL = 1e-10  # certified |Δλ| / ||H||_F of a verified result
+NOISE = 256 * 2.2e-16  # |q| below NOISE Σ|c_k||x|^k: q is rounding residue there
 LAGUERRE_MAXIT = 40  # ratio <= 0.42 at clusters: 2 -> 1e-8 in < 23 steps
 COMPACT_AFTER = 7  # Laguerre steps on the whole ω grid before compaction (mean ~5-7 on W1)
-NEWTON_MAXIT = 16
+NEWTON_MAXIT = 40  # linear (ratio 1/2) only inside a cluster tighter than the noise
 
 
 # Internally a Hermitian n × n matrix is ``(d, o)``: ``d[i]`` the real diagonal and
@@ -155,7 +158,14 @@ def _laguerre(c, x, act, maxit):
         g = dp * ip
         h = g * g - 2.0 * d2 * ip
         step = N / (g + jnp.sqrt(jnp.maximum((N - 1) * (N * h - g * g), 0.0)))
-        good = act & jnp.isfinite(step) & (step > 0)
+        # |p| at the level of its own rounding error (Horner: <= 2Nε Σ|c_k||x|^k): a
+        # (near-)multiple root whose coefficients have split it off the real axis, where
+        # a step could jump past it. Stop; the Newton polish (matrix form) finishes.
+        ax = jnp.abs(x)
+        bound = jnp.ones_like(x)
+        for a in c[::-1]:
+            bound = bound * ax + jnp.abs(a)
+        good = act & jnp.isfinite(step) & (step > 0) & (jnp.abs(p) > NOISE * bound)
         return jnp.where(good, x - step, x), good & (step > LAGUERRE_TOL), k + 1
 
     x, act, _ = jax.lax.while_loop(lambda st: (st[2] < maxit) & jnp.any(st[1]), body, (x, act, 0))
@@ -224,10 +234,31 @@ def _dlogq(A, G, x):
     return n * ix + (tr + ix * ix * trg) / det
 
 
+def _pd(F):
+    """``F ≻ 0`` by the pivots of ``LDLᴴ`` (no pivoting): if they are all > 0 the
+    factorisation is that of ``F + E``, ``||E|| ~ ε ||F||`` (as Cholesky), so the test is
+    right to rounding even for clustered eigenvalues (unlike minors/determinants)."""
+    d, o = F
+    n = len(d)
+    d1 = d[0]
+    if n == 1:
+        return d1 > 0
+    r01, i01 = o[0, 1]
+    d2 = d[1] - (r01 * r01 + i01 * i01) / d1
+    if n == 2:
+        return (d1 > 0) & (d2 > 0)
+    (r02, i02), (r12, i12) = o[0, 2], o[1, 2]
+    # l21 = (conj(f12) - conj(f02) f01 / d1) / d2
+    tr = r12 - (r02 * r01 + i02 * i01) / d1
+    ti = -i12 - (r02 * i01 - i02 * r01) / d1
+    d3 = d[2] - (r02 * r02 + i02 * i02) / d1 - (tr * tr + ti * ti) / d2
+    return (d1 > 0) & (d2 > 0) & (d3 > 0)
+
+
 def _below(A, G, x):
-    """``λ_max(H') < x`` for ``x > 0``: ``F(x) ≻ 0`` (inertia by leading minors)."""
+    """``λ_max(H') < x`` for ``x > 0``: ``F(x) ≻ 0`` (Sylvester's law of inertia)."""
     F, _ = _shifted(A, G, x)
-    return _adjugate(F, full=False)[2]
+    return _pd(F)
 
 
 def _newton_top(A, G, x0, done):
@@ -251,7 +282,16 @@ def _top(A, G, c, mean):
     return jnp.where(at_zero, 0.0, x)
 
 
-def _extremes(A, G):
+def _verified(A, G, x):
+    """``|x - λ_max(H')| <= VERIFY_TOL`` by two inertia tests (backward stable, unlike
+    the coefficients of q): ``x + δ`` is above every eigenvalue and ``x - δ`` is not
+    (the latter is implied by ``λ_max >= 0`` when ``x - δ <= 0``)."""
+    up = _below(A, G, x + VERIFY_TOL)
+    lo = x - VERIFY_TOL
+    return up & ((lo <= 0) | ~_below(A, G, jnp.where(lo > 0, lo, 1.0)))
+
+
+def _extremes(A, G, check=False):
     (dA, oA), (dG, oG) = A, G
     n = len(dA)
     s2 = sum(a * a for a in dA) + 2.0 * sum(r * r + i * i for r, i in oA.values()) + 2.0 * sum(dG)
@@ -267,6 +307,8 @@ def _extremes(A, G):
     mean = sum(An[0]) / (2 * n)
     hi = _top(An, Gn, c, mean)
     lo = -_top(Am, Gn, c_minus, -mean)
+    if check:
+        return s * lo, s * hi, _verified(An, Gn, hi) & _verified(Am, Gn, -lo)
     return s * lo, s * hi
 
 
@@ -278,6 +320,14 @@ def _nu(lo, hi):
 def block_extremes(A, G):
     """``(λ_min, λ_max)`` of ``H' = [[A, C], [Cᴴ, 0]]`` from ``A`` and ``G = C Cᴴ`` (n <= 3)."""
     return _extremes(_herm(A), _herm(G))
+
+
+def block_extremes_checked(A, G):
+    """``(λ_min, λ_max, verified)``: :func:`block_extremes` and whether both are within
+    ``VERIFY_TOL ||H||_F`` of the true extremes (inertia tests). A (near-)double extreme
+    eigenvalue can defeat the coefficient phase; callers fall back to ``eigvalsh`` where
+    ``verified`` is False (see :func:`kdm_sweep.sweep.compile_points`)."""
+    return _extremes(_herm(A), _herm(G), check=True)
 
 
 def block_nu(A, G):
@@ -351,3 +401,9 @@ def force_nu(factors, omega):
     """``ν(ω)`` of ``Y_w`` on the grid ``omega`` (or one ω) of one point
     (:func:`block_nu` of :func:`force_block`, elementwise over ω)."""
     return _nu(*_extremes(*_force_block(factors, omega)))
+
+
+def force_nu_checked(factors, omega):
+    """``(ν(ω), verified)``: :func:`force_nu` and the inertia check of every ω."""
+    lo, hi, ok = _extremes(*_force_block(factors, omega), check=True)
+    return _nu(lo, hi), ok

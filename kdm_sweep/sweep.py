@@ -33,6 +33,7 @@ import numpy as np
 
 from . import admittance as adm
 from . import closed_loop as cl
+from . import hurwitz
 from . import conditions as cond
 from . import passivity as pas
 from .config import SweepConfig, parse_sweep, selection_matrix
@@ -45,6 +46,7 @@ SAFE_CHUNK = 512
 # (point, ω) lanes per device in one call of the passivity kernel (measured best on
 # XLA:CPU for W1: ~5k; 2x larger calls were ~1.3x slower).
 LANES_PER_DEVICE = 6144
+CLOSED_LOOP_FACTOR = 16  # 512 x 16 = 8192 systems per call: measured best for kdm_sweep.hurwitz
 
 
 @dataclass
@@ -111,10 +113,26 @@ def chunk_bounds(total: int, chunk_size: int):
     return chunk, [(s, min(s + chunk, total)) for s in range(0, total, chunk)]
 
 
-def compile_points(kernel: Callable) -> Callable:
+def compile_points(kernel: Callable, fallback: Callable | None = None) -> Callable:
     """``jit(vmap(kernel))`` over a leading point axis; with several local devices that
-    axis is split over them with ``shard_map`` (the length must be a multiple)."""
+    axis is split over them with ``shard_map`` (the length must be a multiple).
+
+    ``fallback``: the kernel's last output is a per-point "verified" flag; where it is
+    False in a call, ``vmap(fallback)`` (same outputs, no flag) is evaluated for the call
+    (a ``lax.cond`` per device, so verified calls pay nothing) and replaces those points.
+    """
     f = jax.vmap(kernel)
+    if fallback is not None:
+        fast = f
+
+        def f(*args):
+            *vals, good = fast(*args)
+
+            def fix(_):
+                ref = jax.vmap(fallback)(*args)
+                return [jnp.where(good.reshape(good.shape + (1,) * (v.ndim - 1)), v, r) for v, r in zip(vals, ref)]
+
+            return jax.lax.cond(jnp.all(good), lambda _: list(vals), fix, None)
     devices = jax.local_devices()
     if len(devices) > 1:
         from jax.sharding import Mesh, PartitionSpec
@@ -237,8 +255,13 @@ class Plan:
                     return pas.damping_force_passivity(J, M, B, Kp, Ki, extra, om)
                 if kind == "damping_velocity":
                     return pas.damping_velocity_passivity(J, M, B, Kp, Ki, extra, om)
-                return pas.force_passivity(J, M, B, Kp, Ki, S, om)
+                return pas.force_passivity_fast(J, M, B, Kp, Ki, S, om)  # + verified flag
             return passivity
+        if stage == "passivity_reference":  # force control by eigvalsh (compile_points fallback)
+            def passivity_reference(kin, g, S):
+                Kp, Ki, B = _gain_matrices(g, n)
+                return pas.force_passivity_reference(kin[0], kin[1], B, Kp, Ki, S, om)
+            return passivity_reference
         if stage == "closed_loop":
             De = cl.environment_matrix(cfg.damping, cfg.rotational_damping)
 
@@ -255,7 +278,9 @@ class Plan:
                     A = cl.damping_velocity_state_matrix(J, M, B, Kp, Ki, extra, r, Ke, De)
                 else:  # force; joint_torque measures J^T w_e, i.e. S = I
                     S_eff = jnp.eye(6) if kind == "joint_torque" else S
-                    A = cl.force_state_matrix(J, M, B, Kp, Ki, S_eff, r, Ke, De)
+                    # characteristic polynomial + Routh tests, no eig (kdm_sweep.hurwitz)
+                    alpha, _, cls = hurwitz.force_abscissa_class(J, M, B, Kp, Ki, S_eff, r, Ke, De)
+                    return alpha, cls
                 alpha, lam = cl.spectral_abscissa(A)
                 return alpha, cl.stability_class(alpha, lam)
             return closed
@@ -279,7 +304,8 @@ class Plan:
         """``jit(vmap(kernel))``; with several local devices the point axis of a chunk is
         split over them with ``shard_map``."""
         if stage not in self._jit:
-            self._jit[stage] = compile_points(self.kernel(stage))
+            fallback = self.kernel("passivity_reference") if stage == "passivity" and self.cfg.kind == "force" else None
+            self._jit[stage] = compile_points(self.kernel(stage), fallback)
         return self._jit[stage]
 
     def groups(self, stage: str, kin=None):
@@ -298,7 +324,13 @@ class Plan:
                 "passivity": (Nc, Ng, Ns), "closed_loop": (Nc, Ng, Ns, len(self.contacts), len(self.K))}[stage]
 
     def bounds(self, stage: str):
-        return chunk_bounds(math.prod(self.sizes(stage)), self.cfg.chunk_size)
+        """Chunks of a stage: ``run.chunk_size`` points; the force closed loop (Hurwitz
+        path, no LAPACK, much less work per point than the other stages) takes
+        ``CLOSED_LOOP_FACTOR`` times as many per chunk."""
+        size = self.cfg.chunk_size
+        if stage == "closed_loop" and self.cfg.kind in ("force", "joint_torque"):
+            size *= CLOSED_LOOP_FACTOR
+        return chunk_bounds(math.prod(self.sizes(stage)), size)
 
     def total_points(self) -> int:
         return sum(math.prod(self.sizes(s)) for s in self.stages)
