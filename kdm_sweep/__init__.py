@@ -15,14 +15,16 @@ if "xla_cpu_enable_concurrency_optimized_scheduler" not in _os.environ.get("XLA_
     _os.environ["XLA_FLAGS"] = (_os.environ.get("XLA_FLAGS", "") + " " + _FLAG).strip()
 
 # XLA:CPU runs a while-loop body (the Laguerre/Newton iterations of kdm_sweep.spectral)
-# on one thread per device; one host device per core lets the sweep's shard_map use
-# them all. KDM_SWEEP_CPU_DEVICES overrides the count (1: a single device).
+# on one thread per device. KDM_SWEEP_CPU_DEVICES=N splits the host into N XLA devices
+# that the sweep's shard_map uses (~1.4x on W1 with 2 cores), but with jaxlib 0.10 runs
+# with several host devices were seen to deadlock in batched LAPACK calls (docs/notes.md),
+# so the default is one device.
 if "xla_force_host_platform_device_count" not in _os.environ.get("XLA_FLAGS", ""):
     try:
         _ncpu = len(_os.sched_getaffinity(0))
     except AttributeError:  # pragma: no cover - not Linux
         _ncpu = _os.cpu_count() or 1
-    _ndev = int(_os.environ.get("KDM_SWEEP_CPU_DEVICES", min(_ncpu, 8)))
+    _ndev = int(_os.environ.get("KDM_SWEEP_CPU_DEVICES", 1))
     if _ndev > 1:
         _os.environ["XLA_FLAGS"] = (_os.environ["XLA_FLAGS"] + f" --xla_force_host_platform_device_count={_ndev}").strip()
 

@@ -117,22 +117,12 @@ def compile_points(kernel: Callable, fallback: Callable | None = None) -> Callab
     """``jit(vmap(kernel))`` over a leading point axis; with several local devices that
     axis is split over them with ``shard_map`` (the length must be a multiple).
 
-    ``fallback``: the kernel's last output is a per-point "verified" flag; where it is
-    False in a call, ``vmap(fallback)`` (same outputs, no flag) is evaluated for the call
-    (a ``lax.cond`` per device, so verified calls pay nothing) and replaces those points.
+    ``fallback``: the kernel's last output is a per-point "verified" flag; the points of a
+    call where it is False are recomputed by ``jit(vmap(fallback))`` (same outputs, no
+    flag) on one device, outside the sharded call: XLA:CPU can deadlock when large
+    batched LAPACK calls run on several devices at once (docs/notes.md).
     """
     f = jax.vmap(kernel)
-    if fallback is not None:
-        fast = f
-
-        def f(*args):
-            *vals, good = fast(*args)
-
-            def fix(_):
-                ref = jax.vmap(fallback)(*args)
-                return [jnp.where(good.reshape(good.shape + (1,) * (v.ndim - 1)), v, r) for v, r in zip(vals, ref)]
-
-            return jax.lax.cond(jnp.all(good), lambda _: list(vals), fix, None)
     devices = jax.local_devices()
     if len(devices) > 1:
         from jax.sharding import Mesh, PartitionSpec
@@ -140,7 +130,29 @@ def compile_points(kernel: Callable, fallback: Callable | None = None) -> Callab
         spec = PartitionSpec("points")
         f = jax.shard_map(f, mesh=Mesh(np.array(devices), ("points",)), in_specs=spec, out_specs=spec,
                           check_vma=False)  # while-loop carries start replicated
-    return jax.jit(f)
+    f = jax.jit(f)
+    if fallback is None:
+        return f
+    ref = jax.jit(jax.vmap(fallback))
+
+    def checked(*args):
+        *vals, good = f(*args)
+        good = np.asarray(good)
+        if good.all():
+            return vals
+        bad = np.flatnonzero(~good)
+        size = 1 << int(np.ceil(np.log2(len(bad))))  # few compiled shapes
+        idx = np.concatenate([bad, np.full(size - len(bad), bad[0])])
+        fixed = ref(*jax.tree_util.tree_map(lambda a: np.asarray(a)[idx], args))
+        return [_put(v, bad, r) for v, r in zip(vals, fixed)]
+
+    return checked
+
+
+def _put(v, idx, r):
+    out = np.array(v)
+    out[idx] = np.asarray(r)[: len(idx)]
+    return out
 
 
 def eval_chunk(fn, groups, sizes, start, stop, chunk, batch=None):
