@@ -14,17 +14,19 @@ _FLAG = "--xla_cpu_enable_concurrency_optimized_scheduler=false"
 if "xla_cpu_enable_concurrency_optimized_scheduler" not in _os.environ.get("XLA_FLAGS", ""):
     _os.environ["XLA_FLAGS"] = (_os.environ.get("XLA_FLAGS", "") + " " + _FLAG).strip()
 
-# XLA:CPU runs a while-loop body (the Laguerre/Newton iterations of kdm_sweep.spectral)
-# on one thread per device. KDM_SWEEP_CPU_DEVICES=N splits the host into N XLA devices
-# that the sweep's shard_map uses (~1.4x on W1 with 2 cores), but with jaxlib 0.10 runs
-# with several host devices were seen to deadlock in batched LAPACK calls (docs/notes.md),
-# so the default is one device.
+# XLA:CPU runs a fused loop or a while-loop body (the Laguerre/Newton iterations of
+# kdm_sweep.spectral) on one thread per device, so the host is split into one XLA device
+# per core and the sweep shards the point axis of its LAPACK-free stages over them
+# (kdm_sweep.sweep.Plan.lapack_free; stages with LAPACK calls run on one device: jaxlib
+# 0.10's batched LAPACK kernels deadlocked when several ran side by side, docs/notes.md).
+# KDM_SWEEP_CPU_DEVICES=N overrides the count; an explicit
+# --xla_force_host_platform_device_count in XLA_FLAGS wins over both.
 if "xla_force_host_platform_device_count" not in _os.environ.get("XLA_FLAGS", ""):
     try:
         _ncpu = len(_os.sched_getaffinity(0))
     except AttributeError:  # pragma: no cover - not Linux
         _ncpu = _os.cpu_count() or 1
-    _ndev = int(_os.environ.get("KDM_SWEEP_CPU_DEVICES", 1))
+    _ndev = int(_os.environ.get("KDM_SWEEP_CPU_DEVICES", _ncpu))
     if _ndev > 1:
         _os.environ["XLA_FLAGS"] = (_os.environ["XLA_FLAGS"] + f" --xla_force_host_platform_device_count={_ndev}").strip()
 

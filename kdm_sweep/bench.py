@@ -93,7 +93,7 @@ def kdm_w1(w, J, lanes=None):
     Ns = len(w["S"])
     Jp, Sp = np.repeat(J, Ns, axis=0), np.tile(w["S"], (len(J), 1, 1))  # (config, selection) points
     t0 = time.perf_counter()
-    jax.block_until_ready(f(jnp.asarray(Jp[:batch]), jnp.asarray(Sp[:batch])))
+    jax.block_until_ready(f(Jp[:batch], Sp[:batch]))
     t_first = time.perf_counter() - t0
     t0 = time.perf_counter()
     out = []
@@ -102,7 +102,7 @@ def kdm_w1(w, J, lanes=None):
         pad = batch - len(Jc)
         if pad:
             Jc, Sc = np.concatenate([Jc, np.repeat(Jc[-1:], pad, 0)]), np.concatenate([Sc, np.repeat(Sc[-1:], pad, 0)])
-        out.append(np.asarray(f(jnp.asarray(Jc), jnp.asarray(Sc))[0])[: batch - pad])
+        out.append(np.asarray(f(Jc, Sc)[0])[: batch - pad])
     idx = np.concatenate(out).reshape(len(J), Ns)
     return idx, time.perf_counter() - t0, t_first, batch
 
@@ -126,7 +126,7 @@ def kdm_w2(w, J, r, chunk=None):
     chunk = -(-min(chunk or W2_BATCH, len(grid)) // ndev) * ndev
 
     def run_chunk(g):
-        return f(jnp.asarray(J[g[:, 0]]), jnp.asarray(r[g[:, 0], g[:, 2]]), jnp.asarray(S[g[:, 1]]), jnp.asarray(K[g[:, 3]]))
+        return f(J[g[:, 0]], r[g[:, 0], g[:, 2]], S[g[:, 1]], K[g[:, 3]])
 
     t0 = time.perf_counter()
     jax.block_until_ready(run_chunk(np.resize(grid, (chunk, 4))))

@@ -12,19 +12,27 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from . import smallmat
+
 RANK_TOL = 1e-9
 C1_TOL = 1e-12
 PROP2_TOL = 1e-9
 
 
 def _rank_full(A, tol):
-    s = jnp.linalg.svd(A, compute_uv=False)
-    return s[-1] > tol * s[0]
+    s = smallmat.svdvals(A)  # one-sided Jacobi: no LAPACK in the sweep's kernels
+    return jnp.min(s) > tol * jnp.max(s)
 
 
-def assumption1(J, S, tol=RANK_TOL):
-    """Assumption 1: ``J`` and ``RJ`` of full column rank n."""
-    return _rank_full(J, tol) & _rank_full(S @ J, tol)
+def assumption1(J, S, tol=RANK_TOL, j_full=None):
+    """Assumption 1: ``J`` and ``RJ`` of full column rank n (``j_full``: the first part,
+    if already known; it depends on the configuration only)."""
+    return (full_column_rank(J, tol) if j_full is None else j_full) & full_column_rank(S @ J, tol)
+
+
+def full_column_rank(A, tol=RANK_TOL):
+    """``σ_min(A) > tol σ_max(A)``."""
+    return _rank_full(A, tol)
 
 
 def c1_holds(J, S, tol=C1_TOL):
@@ -41,6 +49,12 @@ def _sym(A):
     return 0.5 * (A + A.T)
 
 
+def _psd(A, shift):
+    """``λ_min(A) >= -shift`` (symmetric A), as the inertia test ``A + shift I ≻ 0``
+    (equal but for the measure-zero tie ``λ_min = -shift``; true where A = 0)."""
+    return smallmat.positive_definite(A, shift) | (jnp.max(jnp.abs(A)) == 0)
+
+
 def _close(A, B, scale, tol):
     return jnp.max(jnp.abs(A - B)) <= tol * scale
 
@@ -48,15 +62,16 @@ def _close(A, B, scale, tol):
 def prop2_conditions(M, B, Kp, Ki, tol=PROP2_TOL):
     """The four conditions (21 a-d) as booleans ``(a, b, c, d)``."""
     n = M.shape[0]
-    BiKi = jnp.linalg.solve(B, Ki)
+    Linv = smallmat.lower_inverse(smallmat.cholesky(B))  # B⁻¹ = L⁻ᵀ L⁻¹, no LAPACK
+    BiKi = Linv.T @ (Linv @ Ki)
     s_a = jnp.max(jnp.abs(BiKi))
-    a = _close(BiKi, BiKi.T, s_a, tol) & (jnp.linalg.eigvalsh(_sym(BiKi))[0] >= -tol * s_a)
+    a = _close(BiKi, BiKi.T, s_a, tol) & _psd(_sym(BiKi), tol * s_a)
     s_b = jnp.max(jnp.abs(M)) * jnp.max(jnp.abs(Kp))
     b = _close(Kp @ M, M @ Kp, s_b, tol)
     Kq = jnp.eye(n) + Kp
     H2r = Kq @ B + B @ Kq - (Ki @ M + M @ Ki)
     s_c = jnp.max(jnp.abs(Kq @ B)) + jnp.max(jnp.abs(Ki @ M))
-    c = jnp.linalg.eigvalsh(_sym(H2r))[0] >= -tol * s_c
+    c = _psd(_sym(H2r), tol * s_c)
     s_d = jnp.max(jnp.abs(B)) * jnp.max(jnp.abs(Ki))
     d = _close(B @ Ki, Ki @ B, s_d, tol)
     return a, b, c, d
@@ -70,4 +85,9 @@ def prop2_analytic(M, B, Kp, Ki, tol=PROP2_TOL):
 
 def prop2_margin(M, b, kp, ki):
     """Closed form (24) for scalar gains: ``b (kp + 1) / ki - σ_max(M)`` (>= 0 iff passive)."""
-    return b * (kp + 1.0) / ki - jnp.linalg.svd(M, compute_uv=False)[0]
+    return b * (kp + 1.0) / ki - sigma_max_sym(M)
+
+
+def sigma_max_sym(M):
+    """``σ_max`` of a symmetric ``M``: ``max |λ(M)|`` (Jacobi, no LAPACK)."""
+    return jnp.max(jnp.abs(smallmat.eigh(M)[0]))

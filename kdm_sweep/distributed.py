@@ -16,12 +16,12 @@ _PLANS: dict[str, object] = {}
 
 @dataclass(frozen=True)
 class _Blob:
-    """One scattered object (the kinematics outputs) instead of a collection of futures."""
+    """One scattered object (the stage inputs) instead of a collection of futures."""
 
-    arrays: tuple
+    inputs: object
 
 
-def _remote_chunk(text: str, stage: str, k: int, kin_blob):
+def _remote_chunk(text: str, stage: str, k: int, blob):
     import hashlib
 
     from .cli import enable_compilation_cache
@@ -32,7 +32,7 @@ def _remote_chunk(text: str, stage: str, k: int, kin_blob):
     if plan is None:
         enable_compilation_cache()
         plan = _PLANS[key] = Plan.from_text(text)
-    return plan.run_chunk(stage, k, None if kin_blob is None else kin_blob.arrays)
+    return plan.run_chunk(stage, k, None if blob is None else blob.inputs)
 
 
 class DaskExecutor:
@@ -40,18 +40,18 @@ class DaskExecutor:
 
     def __init__(self, client):
         self.client = client
-        self._blob = (None, None)  # (id of the kinematics outputs, their future): scattered once
+        self._blob = (None, None)  # (id of the stage inputs, their future): scattered once
 
-    def map(self, plan, stage, ks, kin):
+    def map(self, plan, stage, ks, inputs):
         from distributed import as_completed
 
         ks = list(ks)
         if not ks:
             return
         blob = None
-        if kin is not None:
-            if self._blob[0] != id(kin):
-                self._blob = (id(kin), self.client.scatter(_Blob(tuple(kin)), broadcast=True, hash=False))
+        if inputs is not None:
+            if self._blob[0] != id(inputs):
+                self._blob = (id(inputs), self.client.scatter(_Blob(inputs), broadcast=True, hash=False))
             blob = self._blob[1]
         futs = {self.client.submit(_remote_chunk, plan.cfg.text, stage, k, blob, pure=False): k for k in ks}
         for fut in as_completed(futs):

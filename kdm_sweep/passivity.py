@@ -18,7 +18,8 @@ import jax
 import jax.numpy as jnp
 
 from . import admittance as adm
-from . import spectral
+from . import smallmat, spectral
+from .smallmat import positive_definite  # noqa: F401  (re-exported)
 
 DEFAULT_TOL = 1e-9
 
@@ -42,22 +43,6 @@ def nu_curve(Y_of_s, omega):
     return normalized_min_eig(hermitian_part(Ys))
 
 
-def positive_definite(H, shift=0.0):
-    """True where the Hermitian ``H + shift I`` is positive definite: every pivot of its
-    ``LDLᴴ`` factorisation (unrolled, no pivoting) is > 0 (Sylvester's law of inertia).
-    Only a sign is needed, so no eigenvalues are computed."""
-    k = H.shape[-1]
-    a = [[H[i, j] for j in range(k)] for i in range(k)]
-    d, L, ok = [], {}, True
-    for j in range(k):
-        dj = jnp.real(a[j][j]) + shift - sum(jnp.real(L[j, m] * jnp.conj(L[j, m])) * d[m] for m in range(j))
-        d.append(dj)
-        ok = ok & (dj > 0)
-        for i in range(j + 1, k):
-            L[i, j] = (a[i][j] - sum(L[i, m] * jnp.conj(L[j, m]) * d[m] for m in range(j))) / dj
-    return ok
-
-
 def hermitian_psd(K, tol=DEFAULT_TOL):
     """True where ``K`` is Hermitian and PSD, both to ``tol`` relative to ``max|K|``:
     ``λ_min(sym K) >= -tol max|K|``, tested as ``sym K + tol max|K| I ≻ 0``."""
@@ -67,14 +52,21 @@ def hermitian_psd(K, tol=DEFAULT_TOL):
     return herm & (positive_definite(0.5 * (K + jnp.conj(K.T)) / scale, tol) | (top == 0))
 
 
+def closed_form_conditions(poles, residue0, markov, tol=DEFAULT_TOL):
+    """Conditions (1)-(2) of Property 1 and its ω -> ∞ part (SPEC §4): every finite pole
+    other than ``s = 0`` in ``Re s < 0``; the residue at ``s = 0`` and the first Markov
+    parameter Hermitian PSD."""
+    scale = jnp.maximum(1.0, jnp.max(jnp.abs(poles)))
+    poles_ok = jnp.all(jnp.real(poles) < -tol * scale)  # none on the axis but s = 0
+    return poles_ok & hermitian_psd(residue0, tol) & hermitian_psd(markov, tol)
+
+
 def property1(poles, residue0, markov, index, tol=DEFAULT_TOL):
     """Property 1 in full, from closed forms and the grid index (SPEC §4).
 
     ``poles``: the finite poles other than the PI pole ``s = 0``.
     """
-    scale = jnp.maximum(1.0, jnp.max(jnp.abs(poles)))
-    poles_ok = jnp.all(jnp.real(poles) < -tol * scale)  # none on the axis but s = 0
-    return poles_ok & hermitian_psd(residue0, tol) & hermitian_psd(markov, tol) & (index >= -tol)
+    return closed_form_conditions(poles, residue0, markov, tol) & (index >= -tol)
 
 
 def grid_index(nu, omega):
@@ -110,11 +102,17 @@ def force_nu_reference(J, M, B, Kp, Ki, S, omega):
     return normalized_min_eig(force_hermitian_modal(force_modal_factors(J, M, B, Kp, Ki, S), omega))
 
 
-def _force_verdict(nu, modal, J, M, B, Kp, Ki, S, omega, tol):
+def modal_closed_forms(modal):
+    """``(poles, K0, lim s Y)`` of ``Y = U diag(1/(1 + sλ)) (P0 + P1/s)`` (modal factors):
+    ``det(Ms + B) = 0 <=> s = -1/λ``; ``B⁻¹ = V Vᵀ`` gives ``K0 = U P1`` and
+    ``M⁻¹ = V Λ⁻¹ Vᵀ`` gives ``lim s Y = U Λ⁻¹ P0``. No solve."""
+    lam, U, P0, P1 = modal
+    return -1.0 / lam + 0j, U @ P1, U @ (P0 / lam[:, None])
+
+
+def _force_verdict(nu, modal, omega, tol):
     idx, w = grid_index(nu, omega)
-    poles = -1.0 / modal[0] + 0j  # det(Ms + B) = 0 <=> s = -1/λ, λ = eig(L^-1 M L^-T) > 0
-    ok = property1(poles, adm.force_residue0(J, B, Ki, S), adm.force_markov(J, M, Kp, S), idx, tol)
-    return idx, w, ok
+    return idx, w, property1(*modal_closed_forms(modal), idx, tol)
 
 
 def force_passivity_fast(J, M, B, Kp, Ki, S, omega, tol=DEFAULT_TOL):
@@ -125,14 +123,14 @@ def force_passivity_fast(J, M, B, Kp, Ki, S, omega, tol=DEFAULT_TOL):
         nu, ok = spectral.force_nu_checked(spectral.force_block_factors(modal, J), omega)
     else:
         nu, ok = normalized_min_eig(force_hermitian_modal(modal, omega)), jnp.ones(omega.shape, bool)
-    return (*_force_verdict(nu, modal, J, M, B, Kp, Ki, S, omega, tol), jnp.all(ok))
+    return (*_force_verdict(nu, modal, omega, tol), jnp.all(ok))
 
 
 def force_passivity_reference(J, M, B, Kp, Ki, S, omega, tol=DEFAULT_TOL):
     """``(passivity_index, passivity_omega, passive)`` of ``Y_w`` with ``eigvalsh``."""
     modal = force_modal_factors(J, M, B, Kp, Ki, S)
     nu = normalized_min_eig(force_hermitian_modal(modal, omega))
-    return _force_verdict(nu, modal, J, M, B, Kp, Ki, S, omega, tol)
+    return _force_verdict(nu, modal, omega, tol)
 
 
 def force_passivity(J, M, B, Kp, Ki, S, omega, tol=DEFAULT_TOL):
@@ -149,6 +147,31 @@ def joint_torque_passivity(M, B, Kp, Ki, omega, tol=DEFAULT_TOL):
     ok = property1(adm.finite_poles(M, B), adm.joint_torque_residue0(B, Ki),
                    adm.joint_torque_markov(M, Kp), idx, tol)
     return idx, w, ok
+
+
+def joint_torque_passivity_fast(M, B, Kp, Ki, omega, tol=DEFAULT_TOL):
+    """``(passive, verified)``: the verdict of :func:`joint_torque_passivity` (Prop. 2's
+    numeric side) without eigenvalues or LAPACK.
+
+    ``Y_tau`` is ``Y_w`` (32) with ``J = S = I``, so its modal factors give ``H(ω)`` and
+    the closed forms. ``ν(ω) >= -tol`` means ``H + tol max|λ| I ⪰ 0``; with
+    ``lo = max(||H||_F / sqrt(n), max_i |H_ii|) <= max|λ| <= ||H||_F`` two ``LDLᴴ``
+    inertia tests decide it except in a band of ν within a factor ``||H||_F / lo <=
+    sqrt(n)`` of ``-tol`` (then ``verified`` is False and the caller uses
+    :func:`joint_torque_passivity`).
+    """
+    n = M.shape[0]
+    eye = jnp.eye(n)
+    modal = force_modal_factors(eye, M, B, Kp, Ki, eye)
+    H = force_hermitian_modal(modal, omega)  # (W, n, n)
+    fro = jnp.sqrt(jnp.sum(jnp.real(H * jnp.conj(H)), axis=(-2, -1)))
+    diag = jnp.max(jnp.abs(jnp.real(jnp.diagonal(H, axis1=-2, axis2=-1))), axis=-1)
+    zero = fro == 0
+    passes = smallmat.positive_definite(H, tol * jnp.maximum(fro / jnp.sqrt(n), diag)) | zero  # ν > -tol
+    fails = ~smallmat.positive_definite(H, tol * fro) & ~zero  # ν <= -tol
+    index_ok = jnp.all(passes)
+    ok = closed_form_conditions(*modal_closed_forms(modal), tol) & index_ok
+    return ok, index_ok | jnp.any(fails)
 
 
 def _verdict(Y_of_s, poles, residue0, markov, omega, tol):
@@ -185,9 +208,8 @@ def force_modal_factors(J, M, B, Kp, Ki, S):
     ``Y_w(jω) = U diag(1 / (1 + jωλ)) (P0 + P1 / (jω))`` with ``U = J V``,
     ``P0 = V^T (J^T + Kp J^T S)``, ``P1 = V^T Ki J^T S``. No solve per frequency.
     """
-    L = jnp.linalg.cholesky(B)
-    Linv = jnp.linalg.inv(L)
-    lam, W = jnp.linalg.eigh(Linv @ M @ Linv.T)
+    Linv = smallmat.lower_inverse(smallmat.cholesky(B))
+    lam, W = smallmat.eigh(Linv @ M @ Linv.T)  # cyclic Jacobi: no LAPACK in the kernel
     V = Linv.T @ W
     JtS = J.T @ S
     return lam, J @ V, V.T @ (J.T + Kp @ JtS), V.T @ (Ki @ JtS)

@@ -43,6 +43,8 @@ import itertools
 import jax
 import jax.numpy as jnp
 
+from . import smallmat
+
 __all__ = ["MAX_N", "block_form", "block_charpoly", "block_extremes", "block_extremes_checked", "block_nu",
            "force_nu", "force_nu_checked",
            "force_block_factors", "force_block"]
@@ -346,48 +348,67 @@ def block_form(J, Y):
 
 
 def force_block_factors(modal, J):
-    """Per-point constants of ``Y_w`` (32) in the basis ``[Q, Q⊥]`` of ``range(J)``.
+    """Per-point constants of ``Y_w`` (32) in a basis ``[Q, Q⊥]`` of ``range(J)``.
 
     From the modal factors ``(λ, U, P0, P1)`` of :func:`kdm_sweep.passivity.force_modal_factors`,
-    ``Y_w(jω) = U diag(d) (P0 + P1/(jω))``, ``d_k = 1/(1 + jωλ_k)``, ``U = J V``, so
-    ``Qᵀ Y Q = Σ_k d_k (T0_k - j T1_k/ω)``, ``T_k = (Qᵀ U)[:, k] (P Q)[k, :]``, and
-    ``C = Qᵀ Y Q⊥ = Σ_k d_k (E0_k - j E1_k/ω)``, ``E_k = (Qᵀ U)[:, k] (P Q⊥)[k, :]``.
-    Returns ``(λ, T0 + T0ᵀ, T0 - T0ᵀ, T1 + T1ᵀ, T1 - T1ᵀ, E0, E1)`` (k-major).
+    ``Y_w(jω) = U diag(d) (P0 + P1/(jω))``, ``d_k = 1/(1 + jωλ_k)``, ``U = J V``. With
+    ``Q`` from the QR factorisation of ``U`` (same range as J), ``Ut = Qᵀ U`` is upper
+    triangular, and
+
+    - ``Qᵀ Y Q = Σ_k d_k (T0_k - j T1_k/ω)``, ``T_k = Ut[:, k] (P Q)[k, :]``;
+    - ``C = Qᵀ Y Q⊥ = Ut (D R0 + E R1)``, ``R = P Q⊥``, ``D = diag(d)``, ``E = -j D/ω``,
+      so ``G = C Cᴴ = Ut D Γ(ω) D̄ Utᵀ`` with the n × n Hermitian
+      ``Γ = R0 R0ᵀ + R1 R1ᵀ/ω² + j (R0 R1ᵀ - R1 R0ᵀ)/ω`` (Gram matrices, no 6 - n loop).
+
+    Returns ``(λ, T0 + T0ᵀ, T0 - T0ᵀ, T1 + T1ᵀ, T1 - T1ᵀ, R0 R0ᵀ, R1 R1ᵀ, R0 R1ᵀ - R1 R0ᵀ, Ut)``.
     """
     lam, U, P0, P1 = modal
     n = J.shape[1]
-    Qf, _ = jnp.linalg.qr(J, mode="complete")
+    Qf = smallmat.householder_q(U)  # no LAPACK in the kernel
     Q, Qp = Qf[:, :n], Qf[:, n:]
-    Ut = Q.T @ U
+    Ut = jnp.triu(Q.T @ U)  # R of U = Q R (below the diagonal: rounding)
 
     def outer(P):
         return jnp.einsum("ik,kj->kij", Ut, P)
 
     T0, T1 = outer(P0 @ Q), outer(P1 @ Q)
     tr = (0, 2, 1)
+    R0, R1 = P0 @ Qp, P1 @ Qp
     return (lam, T0 + jnp.transpose(T0, tr), T0 - jnp.transpose(T0, tr), T1 + jnp.transpose(T1, tr),
-            T1 - jnp.transpose(T1, tr), outer(P0 @ Qp), outer(P1 @ Qp))
+            T1 - jnp.transpose(T1, tr), R0 @ R0.T, R1 @ R1.T, R0 @ R1.T - R1 @ R0.T, Ut)
 
 
 def _force_block(factors, omega):
-    lam, S0, K0, S1, K1, E0, E1 = factors
-    n, m = E0.shape[1], E0.shape[2]
-    a = [1.0 / (1.0 + (omega * lam[k]) ** 2) for k in range(n)]  # d_k = a_k + j b_k
+    lam, S0, K0, S1, K1, g00, g11, h, Ut = factors
+    n = lam.shape[0]
+    a = [1.0 / (1.0 + (omega * lam[k]) ** 2) for k in range(n)]  # d_k = a_k + j b_k, |d_k|² = a_k
     b = [-omega * lam[k] * a[k] for k in range(n)]
     u = [-lam[k] * a[k] for k in range(n)]  # Re(-j d_k / ω)
-    v = [-a[k] / omega for k in range(n)]  # Im(-j d_k / ω)
+    iw = 1.0 / omega
+    v = [-a[k] * iw for k in range(n)]  # Im(-j d_k / ω)
 
     def comb(P0, P1, w0, w1, i, j):
         return sum(w0[k] * P0[k, i, j] + w1[k] * P1[k, i, j] for k in range(n))
 
     dA = [comb(S0, S1, a, u, i, i) for i in range(n)]
     oA = {(i, j): (comb(S0, S1, a, u, i, j), comb(K0, K1, b, v, i, j)) for i in range(n) for j in range(i + 1, n)}
-    Cr = [[comb(E0, E1, a, u, i, j) for j in range(m)] for i in range(n)]
-    Ci = [[comb(E0, E1, b, v, i, j) for j in range(m)] for i in range(n)]
-    dG = [sum(Cr[i][j] * Cr[i][j] + Ci[i][j] * Ci[i][j] for j in range(m)) for i in range(n)]
-    oG = {(i, l): (sum(Cr[i][j] * Cr[l][j] + Ci[i][j] * Ci[l][j] for j in range(m)),
-                   sum(Ci[i][j] * Cr[l][j] - Cr[i][j] * Ci[l][j] for j in range(m)))
-          for i in range(n) for l in range(i + 1, n)}
+    # N = D Γ D̄ (Hermitian), then G = Ut N Utᵀ with Ut upper triangular
+    iw2 = iw * iw
+    N = {}
+    for k in range(n):
+        N[k, k] = (a[k] * (g00[k, k] + g11[k, k] * iw2), 0.0)
+        for l in range(k + 1, n):
+            pr, pi = a[k] * a[l] + b[k] * b[l], b[k] * a[l] - a[k] * b[l]  # d_k conj(d_l)
+            gr, gi = g00[k, l] + g11[k, l] * iw2, h[k, l] * iw
+            N[k, l] = (pr * gr - pi * gi, pr * gi + pi * gr)
+            N[l, k] = (N[k, l][0], -N[k, l][1])
+    # T = N Utᵀ: T[k, j] = Σ_{l >= j} N[k, l] Ut[j, l]
+    T = {(k, j): (sum(N[k, l][0] * Ut[j, l] for l in range(j, n)), sum(N[k, l][1] * Ut[j, l] for l in range(j, n)))
+         for k in range(n) for j in range(n)}
+    # G[i, j] = Σ_{k >= i} Ut[i, k] T[k, j], i <= j
+    dG = [sum(Ut[i, k] * T[k, i][0] for k in range(i, n)) for i in range(n)]
+    oG = {(i, j): (sum(Ut[i, k] * T[k, j][0] for k in range(i, n)), sum(Ut[i, k] * T[k, j][1] for k in range(i, n)))
+          for i in range(n) for j in range(i + 1, n)}
     return (dA, oA), (dG, oG)
 
 

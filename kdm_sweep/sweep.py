@@ -3,7 +3,7 @@
 Each quantity is computed only over the axes it depends on (SPEC §8):
 
 ==========================  ==============================================
-configuration               J, M, expression point, contact offsets r
+configuration               J, M, expression point, contact offsets r, rank J
 configuration × selection   assumption1, c1_holds, c1_residual
 configuration × gains       prop2_analytic, prop2_numeric, prop2_margin
 conf × gains × selection    passivity_index, passivity_omega, passive
@@ -36,6 +36,7 @@ from . import closed_loop as cl
 from . import hurwitz
 from . import conditions as cond
 from . import passivity as pas
+from . import spectral
 from .config import SweepConfig, parse_sweep, selection_matrix
 
 DEFAULT_OMEGA = np.logspace(-3, 4, 256)
@@ -44,9 +45,13 @@ DEFAULT_OMEGA = np.logspace(-3, 4, 256)
 # (docs/notes.md). At 512 points per call that was never seen; at 4096 it was.
 SAFE_CHUNK = 512
 # (point, ω) lanes per device in one call of the passivity kernel (measured best on
-# XLA:CPU for W1: ~5k; 2x larger calls were ~1.3x slower).
-LANES_PER_DEVICE = 6144
-CLOSED_LOOP_FACTOR = 16  # 512 x 16 = 8192 systems per call: measured best for kdm_sweep.hurwitz
+# XLA:CPU for W1 with 2 devices: 32k; 2x larger calls were ~1.9x slower: cache).
+LANES_PER_DEVICE = 32768
+# Chunk length of the LAPACK-free stages, in units of run.chunk_size (the SAFE_CHUNK
+# limit is about batched LAPACK). Measured on W1/W2 (2 host devices): 16,384 force
+# closed-loop systems per call (kdm_sweep.hurwitz), whole chunks for the cheap per-point
+# stages; passivity chunks hold several calls, dispatched ahead of the host's work.
+STAGE_CHUNK_FACTOR = {"kinematics": 8, "conditions": 32, "prop2": 8, "passivity": 4, "closed_loop": 32}
 
 
 @dataclass
@@ -113,9 +118,10 @@ def chunk_bounds(total: int, chunk_size: int):
     return chunk, [(s, min(s + chunk, total)) for s in range(0, total, chunk)]
 
 
-def compile_points(kernel: Callable, fallback: Callable | None = None) -> Callable:
+def compile_points(kernel: Callable, fallback: Callable | None = None, shard: bool = True) -> Callable:
     """``jit(vmap(kernel))`` over a leading point axis; with several local devices that
-    axis is split over them with ``shard_map`` (the length must be a multiple).
+    axis is split over them with ``shard_map`` (the length must be a multiple) unless
+    ``shard`` is False (kernels with LAPACK calls: they run on the default device).
 
     ``fallback``: the kernel's last output is a per-point "verified" flag; the points of a
     call where it is False are recomputed by ``jit(vmap(fallback))`` (same outputs, no
@@ -124,13 +130,19 @@ def compile_points(kernel: Callable, fallback: Callable | None = None) -> Callab
     """
     f = jax.vmap(kernel)
     devices = jax.local_devices()
-    if len(devices) > 1:
-        from jax.sharding import Mesh, PartitionSpec
+    if shard and len(devices) > 1:
+        from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
         spec = PartitionSpec("points")
-        f = jax.shard_map(f, mesh=Mesh(np.array(devices), ("points",)), in_specs=spec, out_specs=spec,
-                          check_vma=False)  # while-loop carries start replicated
-    f = jax.jit(f)
+        mesh = Mesh(np.array(devices), ("points",))
+        sharded = jax.jit(jax.shard_map(f, mesh=mesh, in_specs=spec, out_specs=spec,
+                                        check_vma=False))  # while-loop carries start replicated
+        placement = NamedSharding(mesh, spec)
+
+        def f(*args):  # host data straight to its shards (an array on one device first: ~2x slower)
+            return sharded(*jax.device_put(args, placement))
+    else:
+        f = jax.jit(f)
     if fallback is None:
         return f
     ref = jax.jit(jax.vmap(fallback))
@@ -155,19 +167,108 @@ def _put(v, idx, r):
     return out
 
 
+class GridKernel:
+    """``jit(vmap(kernel))`` over *flat grid indices*: the axis-group arrays stay on the
+    device (replicated) and each point's slices are gathered there, so a call moves only
+    its indices. With several local devices the index axis is split over them with
+    ``shard_map`` unless ``shard`` is False (kernels with LAPACK calls run on one device).
+
+    ``fallback``: as in :func:`compile_points` (last output a "verified" flag; the points
+    where it is False are recomputed on one device outside the sharded call).
+    Calls are dispatched (asynchronous) and collected later, so the host prepares the
+    next call while the devices compute.
+    """
+
+    def __init__(self, kernel: Callable, sizes, fallback: Callable | None = None, shard: bool = True):
+        self.sizes = tuple(int(n) for n in sizes)
+
+        def at(point_kernel):
+            def f(groups, i):
+                multi = jnp.unravel_index(i, self.sizes)
+                return point_kernel(*[jax.tree_util.tree_map(lambda a, m=m: a[m], g) for g, m in zip(groups, multi)])
+            return jax.vmap(f, in_axes=(None, 0))
+
+        devices = jax.local_devices()
+        self.one = devices[0]
+        self.mesh = None
+        f = at(kernel)
+        if shard and len(devices) > 1:
+            from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+            self.mesh = Mesh(np.array(devices), ("points",))
+            f = jax.shard_map(f, mesh=self.mesh, in_specs=(PartitionSpec(), PartitionSpec("points")),
+                              out_specs=PartitionSpec("points"), check_vma=False)
+            self._replicated = NamedSharding(self.mesh, PartitionSpec())
+            self._split = NamedSharding(self.mesh, PartitionSpec("points"))
+        self.f = jax.jit(f)
+        self.ref = jax.jit(at(fallback)) if fallback is not None else None
+
+    def put(self, groups):
+        """The groups on the device(s): ``(for the kernel, for the fallback)``."""
+        one = jax.device_put(groups, self.one)
+        return (jax.device_put(groups, self._replicated) if self.mesh is not None else one), one
+
+    def dispatch(self, placed, idx):
+        if self.mesh is not None:
+            idx = jax.device_put(idx, self._split)
+        return self.f(placed[0], idx)
+
+    def collect(self, placed, idx, out):
+        """Numpy outputs of a dispatched call, unverified points recomputed."""
+        out = [np.asarray(o) for o in jax.tree_util.tree_leaves(out)]
+        if self.ref is None:
+            return out
+        *vals, good = out
+        if good.all():
+            return vals
+        bad = np.flatnonzero(~good)
+        size = 1 << int(np.ceil(np.log2(len(bad))))  # few compiled shapes
+        sel = idx[np.concatenate([bad, np.full(size - len(bad), bad[0])])]
+        fixed = self.ref(placed[1], sel)
+        return [_put(v, bad, r) for v, r in zip(vals, jax.tree_util.tree_leaves(fixed))]
+
+
+def _padded_batches(todo, batch):
+    """``(indices, count)`` per call: ``batch`` indices, the last call padded with its
+    last index (one compiled shape)."""
+    for s in range(0, len(todo), batch):
+        idx = todo[s:s + batch]
+        e = len(idx)
+        if e < batch:
+            idx = np.concatenate([idx, np.full(batch - e, idx[-1])])
+        yield idx, e
+
+
+def eval_grid(gk: GridKernel, placed, start, stop, batch, keep=None):
+    """Outputs of :class:`GridKernel` ``gk`` on flat points ``start:stop`` in calls of
+    ``batch`` indices. ``keep``: flat indices -> bool; only those points are evaluated,
+    the others get 0 (points where the quantity is undefined; they are stored masked)."""
+    todo = np.arange(start, stop)
+    if keep is not None:
+        todo = todo[keep(todo)]
+        if len(todo) == 0:
+            todo = np.arange(start, start + 1)  # one call gives the output shapes
+    calls = [(idx, e, gk.dispatch(placed, idx)) for idx, e in _padded_batches(todo, batch)]
+    parts = [[o[:e] for o in gk.collect(placed, idx, out)] for idx, e, out in calls]
+    cols = [np.concatenate(col, axis=0) for col in zip(*parts)]
+    if keep is None:
+        return cols
+    full = []
+    for c in cols:
+        out = np.zeros((stop - start,) + c.shape[1:], c.dtype)
+        out[todo - start] = c[: len(todo)]
+        full.append(out)
+    return full
+
+
 def eval_chunk(fn, groups, sizes, start, stop, chunk, batch=None):
-    """Outputs of the jitted ``fn`` on flat points ``start:stop``, in calls of ``batch``
-    points (default ``chunk``), the last one padded (one compiled shape)."""
-    batch = batch or chunk
+    """Outputs of the jitted per-point ``fn`` on flat points ``start:stop`` (host-side
+    gather), in calls of ``batch`` points (default ``chunk``), the last one padded."""
     parts = []
-    for s in range(start, stop, batch):
-        e = min(s + batch, stop)
-        idx = np.arange(s, e)
-        if len(idx) < batch:
-            idx = np.concatenate([idx, np.full(batch - len(idx), idx[-1])])
+    for idx, e in _padded_batches(np.arange(start, stop), batch or chunk):
         multi = np.unravel_index(idx, sizes)
         args = [jax.tree_util.tree_map(lambda a, m=m: a[m], g) for g, m in zip(groups, multi)]
-        parts.append([np.asarray(r)[: e - s] for r in jax.tree_util.tree_leaves(fn(*args))])
+        parts.append([np.asarray(r)[:e] for r in jax.tree_util.tree_leaves(fn(*args))])
     return [np.concatenate(col, axis=0) for col in zip(*parts)]
 
 
@@ -223,7 +324,8 @@ class Plan:
             self.stages.append("passivity")
         if cfg.has_closed_loop:
             self.stages.append("closed_loop")
-        self._jit: dict[str, Callable] = {}
+        self._jit: dict[str, GridKernel] = {}
+        self._placed: dict[str, tuple] = {}  # stage -> (key, device groups, inputs kept alive)
 
     @classmethod
     def from_text(cls, text: str) -> "Plan":
@@ -242,18 +344,25 @@ class Plan:
                 r = jax.vmap(lambda c: robot.contact_point(q, c) - p)(ct)
                 if cfg.frame == "tool":  # offsets in the Jacobian's axes
                     r = r @ robot.tool_pose(q)[1]
-                return J, M, r, jnp.linalg.svd(M, compute_uv=False)[0]
+                return J, M, r, cond.sigma_max_sym(M), cond.full_column_rank(J)
             return kin
         if stage == "conditions":
-            return lambda kin, S: (cond.assumption1(kin[0], S), cond.c1_holds(kin[0], S),
+            return lambda kin, S: (cond.assumption1(kin[0], S, j_full=kin[4]), cond.c1_holds(kin[0], S),
                                    cond.c1_residual(kin[0], S))
         if stage == "prop2":
-            def prop2(kin, g):
+            def prop2(kin, g):  # + verified flag: prop2_reference where False
+                M = kin[1]
+                Kp, Ki, B = _gain_matrices(g, n)
+                num, good = pas.joint_torque_passivity_fast(M, B, Kp, Ki, om)
+                return cond.prop2_analytic(M, B, Kp, Ki), num, cond.prop2_margin(M, g[2], g[0], g[1]), good
+            return prop2
+        if stage == "prop2_reference":  # Property 1 on Y_tau by eigvalsh (compile_points fallback)
+            def prop2_reference(kin, g):
                 M = kin[1]
                 Kp, Ki, B = _gain_matrices(g, n)
                 _, _, num = pas.joint_torque_passivity(M, B, Kp, Ki, om)
                 return cond.prop2_analytic(M, B, Kp, Ki), num, cond.prop2_margin(M, g[2], g[0], g[1])
-            return prop2
+            return prop2_reference
         if stage == "passivity":
             def passivity(kin, g, S):
                 J, M = kin[0], kin[1]
@@ -312,13 +421,25 @@ class Plan:
             return adm.inverse_damping_eq48(J, A)
         return None
 
-    def jitted(self, stage: str) -> Callable:
-        """``jit(vmap(kernel))``; with several local devices the point axis of a chunk is
-        split over them with ``shard_map``."""
+    def jitted(self, stage: str) -> GridKernel:
+        """The stage's :class:`GridKernel` (compiled once; sharded if LAPACK-free)."""
         if stage not in self._jit:
-            fallback = self.kernel("passivity_reference") if stage == "passivity" and self.cfg.kind == "force" else None
-            self._jit[stage] = compile_points(self.kernel(stage), fallback)
+            ref = {"prop2": "prop2_reference"}
+            if self.cfg.kind == "force":
+                ref["passivity"] = "passivity_reference"
+            fallback = self.kernel(ref[stage]) if stage in ref else None
+            self._jit[stage] = GridKernel(self.kernel(stage), self.sizes(stage), fallback,
+                                          shard=self.lapack_free(stage))
         return self._jit[stage]
+
+    def lapack_free(self, stage: str) -> bool:
+        """Whether the stage's compiled kernel has no LAPACK call, so it may be sharded
+        over several host devices (tests/test_sweep.py checks this against the HLO)."""
+        if stage == "passivity":
+            return self.cfg.kind == "force" and self.cfg.n <= spectral.MAX_N
+        if stage == "closed_loop":
+            return self.cfg.kind in ("force", "joint_torque")
+        return True
 
     def groups(self, stage: str, kin=None):
         """Host arrays of the axis groups of a stage (``kin``: the kinematics outputs)."""
@@ -336,12 +457,11 @@ class Plan:
                 "passivity": (Nc, Ng, Ns), "closed_loop": (Nc, Ng, Ns, len(self.contacts), len(self.K))}[stage]
 
     def bounds(self, stage: str):
-        """Chunks of a stage: ``run.chunk_size`` points; the force closed loop (Hurwitz
-        path, no LAPACK, much less work per point than the other stages) takes
-        ``CLOSED_LOOP_FACTOR`` times as many per chunk."""
+        """Chunks of a stage: ``run.chunk_size`` points, times ``STAGE_CHUNK_FACTOR`` for
+        the LAPACK-free stages (no LAPACK hang to guard against, little memory per point)."""
         size = self.cfg.chunk_size
-        if stage == "closed_loop" and self.cfg.kind in ("force", "joint_torque"):
-            size *= CLOSED_LOOP_FACTOR
+        if self.lapack_free(stage):
+            size *= STAGE_CHUNK_FACTOR[stage]
         return chunk_bounds(math.prod(self.sizes(stage)), size)
 
     def total_points(self) -> int:
@@ -351,30 +471,58 @@ class Plan:
         """Points per jitted call. The passivity kernel evaluates every ω of a point, in
         while loops that run to the slowest lane of the call: calls of about
         ``LANES_PER_DEVICE`` (point, ω) lanes per device keep them in cache and short."""
-        if stage != "passivity":
+        if stage not in ("passivity", "prop2"):
             return None
         ndev = jax.local_device_count()
         chunk, _ = self.bounds(stage)
         per_dev = max(1, LANES_PER_DEVICE // max(1, len(self.omega)))
-        return min(chunk, ndev * per_dev)
+        b = min(chunk, ndev * per_dev, self.cfg.chunk_size)
+        return max(ndev, b // ndev * ndev)  # the sharded point axis: a multiple of the devices
 
-    def run_chunk(self, stage: str, k: int, kin=None):
+    def keep(self, stage: str, defined):
+        """Flat indices -> bool: the points of the passivity and closed-loop stages where
+        Assumption 1 holds (``defined``: (configuration, selection)); elsewhere they are
+        undefined and stored masked, so they are not computed."""
+        if defined is None or stage not in ("passivity", "closed_loop"):
+            return None
+        sizes = self.sizes(stage)
+        defined = np.asarray(defined, bool).reshape(sizes[0], sizes[2])
+        def keep(idx):
+            multi = np.unravel_index(idx, sizes)
+            return defined[multi[0], multi[2]]
+        return keep
+
+    def run_chunk(self, stage: str, k: int, inputs: "StageInputs | None" = None):
         """The outputs of chunk ``k`` of a stage (a list of numpy arrays)."""
         chunk, bounds = self.bounds(stage)
         start, stop = bounds[k]
-        return eval_chunk(self.jitted(stage), self.groups(stage, kin), self.sizes(stage), start, stop, chunk,
-                          self.batch(stage))
+        kin, defined = (inputs.kin, inputs.defined) if inputs is not None else (None, None)
+        gk = self.jitted(stage)
+        key = (stage, id(inputs))
+        if self._placed.get(stage, (None,))[0] != key:  # groups to the device once per stage
+            self._placed[stage] = (key, gk.put(self.groups(stage, kin)), inputs)
+        return eval_grid(gk, self._placed[stage][1], start, stop, self.batch(stage) or chunk,
+                         self.keep(stage, defined))
+
+
+@dataclass(frozen=True)
+class StageInputs:
+    """What a stage's chunks read from earlier stages: the kinematics outputs and
+    Assumption 1 over (configuration, selection) (None before the conditions stage)."""
+
+    kin: tuple
+    defined: np.ndarray | None = None
 
 
 class LocalExecutor:
     """Runs chunks in this process, in order."""
 
-    def map(self, plan: Plan, stage: str, ks, kin):
+    def map(self, plan: Plan, stage: str, ks, inputs):
         for k in ks:
-            yield k, plan.run_chunk(stage, k, kin)
+            yield k, plan.run_chunk(stage, k, inputs)
 
 
-def _run_stage(plan, stage, kin, executor, store, bar):
+def _run_stage(plan, stage, inputs, executor, store, bar):
     chunk, bounds = plan.bounds(stage)
     parts: dict[int, list] = {}
     todo = []
@@ -385,7 +533,7 @@ def _run_stage(plan, stage, kin, executor, store, bar):
             bar.update(stop - start)
         else:
             todo.append(k)
-    for k, out in executor.map(plan, stage, todo, kin):
+    for k, out in executor.map(plan, stage, todo, inputs):
         if store is not None:
             store.put(stage, k, out)
         parts[k] = out
@@ -405,9 +553,12 @@ def run_sweep(cfg: SweepConfig, progress: bool | None = None, store=None, execut
     executor = executor or LocalExecutor()
     bar = Progress(plan.total_points(), progress)
     out = {}
+    inputs = None
     for stage in plan.stages:
         bar.stage(stage)
-        out[stage] = _run_stage(plan, stage, out.get("kinematics"), executor, store, bar)
+        out[stage] = _run_stage(plan, stage, inputs, executor, store, bar)
+        if stage in ("kinematics", "conditions"):
+            inputs = StageInputs(tuple(out["kinematics"]), out["conditions"][0] if "conditions" in out else None)
     bar.close()
     return _result(plan, out, {"compute_s": time.perf_counter() - t0, **bar.timings})
 
@@ -419,7 +570,7 @@ def _result(plan: Plan, out: dict, timings: dict) -> Result:
     cshape = tuple(len(v) for _, v in cfg.joint_axes)
     gshape = tuple(len(v) for _, v in cfg.gains)
     cdims, gdims = tuple(joint_names), ("kp", "ki", "b")
-    _, _, _, sigM = out["kinematics"]
+    sigM = out["kinematics"][3]
     a1, c1, c1r = out["conditions"]
     p2a, p2n, p2m = out["prop2"]
     bool_attrs = {"flag_values": np.array([0, 1], np.int8), "flag_meanings": "false true"}

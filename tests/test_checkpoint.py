@@ -33,6 +33,8 @@ def setup(tmp_path_factory):
     d = tmp_path_factory.mktemp("ckpt")
     sweep = d / "s.toml"
     text = small_paper(theta1="{ start = -0.6, stop = 0.6, num = 12 }", theta2="{ start = -0.6, stop = 0.6, num = 12 }")
+    for extra in ("frequency_plots", "prop2_plane", "finder", "experiments"):  # chunks only: no atlas extras
+        text = text.replace(f"{extra} = true", f"{extra} = false")
     sweep.write_text(text.replace("[frequency]", "[run]\nchunk_size = 8\n\n[frequency]"))
     env = dict(os.environ, KDM_SWEEP_CACHE=str(d / "cache"))
     ref = d / "ref.h5"

@@ -52,6 +52,7 @@ def test_local_cluster_matches_local_run_and_resumes(client, tmp_path):
     assert store.count() == len(files)
 
 
+@pytest.mark.slow  # ~30 s; the cluster path itself is tested above
 def test_cli_workers_flag(tmp_path, capsys):
     from kdm_sweep.cli import main
 

@@ -326,3 +326,271 @@ def test_noncommuting_kp_breaks_passivity_only_at_high_frequency():
     J = mc2e_J_tip(0.3, -0.2, 0.08)
     _, _, ok_w = force_passivity(J, M, B, Kp, Ki, np.eye(6), jnp.asarray(low))
     assert not bool(ok_w)
+
+
+# ------------------------------------------------------------------ the LAPACK-free Y_tau verdict
+# joint_torque_passivity_fast(M, B, Kp, Ki, ω, tol) -> (passive, verified): wherever
+# verified, passive must be joint_torque_passivity's verdict. Oracles: that reference, the
+# closed form (24) (scalar gains) or its channel-wise form (gains, B and M diagonal in one
+# orthogonal basis: Y_tau decouples into 1 × 1 admittances), and the NumPy ν curve for the
+# bound on where verified may be False. Every case runs through jit(vmap(...)) as in the
+# sweep; all cases of one n are one batch and all n one compiled call.
+FAST_TOL = 1e-9
+
+
+def np_nu_min(M, B, Kp, Ki, omega):
+    """min over the grid of the NumPy ν curve of Y_tau (vectorised over ω)."""
+    n = M.shape[0]
+    s = 1j * omega[:, None, None]
+    Y = np.linalg.solve(s * M + B, np.eye(n) + Kp + Ki / s)
+    lam = np.linalg.eigvalsh(Y + np.conj(np.swapaxes(Y, 1, 2)))
+    return np.min(lam[:, 0] / np.max(np.abs(lam), axis=-1))
+
+
+def _threshold_cases(rng, n):
+    """Scalar gains, b = f · b*, b* = ki σ_max(M) / (kp + 1): passive iff f >= 1 (24)."""
+    out = []
+    for f in (0.5, 1 - 1e-3, 1 + 1e-3, 2.0):
+        M = spd(rng, n)
+        kp, ki = rng.uniform(0.2, 2.0), rng.uniform(5.0, 50.0)
+        b = f * ki * np.linalg.norm(M, 2) / (kp + 1)
+        out.append((f"scalar b = {f} b*", M, *scalar_gains(n, kp, ki, b), FAST_TOL, f > 1))
+    return out
+
+
+def _channel_cases(rng, n):
+    """M, B, Kp, Ki = Q diag(·) Qᵀ (non-scalar, commuting): channel i passive iff
+    (1 + kp_i) b_i >= ki_i m_i; one channel is put 0.1 % on either side."""
+    out = []
+    for r in (1 - 1e-3, 1 + 1e-3):
+        m, Q = np.linalg.eigh(spd(rng, n))
+        b, kp = rng.uniform(5.0, 50.0, n), rng.uniform(0.2, 2.0, n)
+        g = rng.uniform(0.3, 0.9, n)
+        g[rng.integers(n)] = r
+        ki = g * (1 + kp) * b / m
+        mat = lambda d: Q @ np.diag(d) @ Q.T  # noqa: E731
+        out.append((f"channels, ratio {r}", mat(m), mat(b), mat(kp), mat(ki), FAST_TOL, r < 1))
+    return out
+
+
+def _generic_cases(rng, n):
+    """No closed form: SPD non-scalar B, non-commuting gains, and Prop. 2's boundary at the
+    default tolerance (f = 1 ± 1e-9 .. 1e-6, where ν_min is of the order of tol)."""
+    out = []
+    for scale in (0.3, 1.0, 3.0):
+        M, B = spd(rng, n), 20.0 * spd(rng, n)
+        ki = scale * np.linalg.eigvalsh(B)[0] / np.linalg.norm(M, 2)
+        out.append((f"SPD B, scalar Kp Ki x{scale}", M, B, 0.5 * np.eye(n), ki * np.eye(n), FAST_TOL, None))
+    M = spd(rng, n)
+    out.append(("SPD B, diagonal Kp Ki", M, 20.0 * spd(rng, n), np.diag(rng.uniform(0.2, 2.0, n)),
+                np.diag(rng.uniform(1.0, 5.0, n)), FAST_TOL, None))
+    out.append(("b I, diagonal Kp, scalar Ki", M, 30.0 * np.eye(n), np.diag(rng.uniform(0.2, 2.0, n)),
+                2.0 * np.eye(n), FAST_TOL, None))
+    for f in (1 - 1e-6, 1 - 1e-8, 1 - 3e-9, 1 - 1e-9, 1 + 1e-9, 1 + 1e-6):
+        M = spd(rng, n)
+        kp, ki = 0.6, 20.0
+        b = f * ki * np.linalg.norm(M, 2) / (kp + 1)
+        out.append((f"scalar b = 1{f - 1:+.0e} b*", M, *scalar_gains(n, kp, ki, b), FAST_TOL, None))
+    return out
+
+
+def _zone_cases(rng, n):
+    """ν_min ≈ -1e-7 (scalar gains 1e-7 below (24)) judged with tol from 0.2 to 5 |ν_min|:
+    every position of ν_min relative to the band in which verified may be False."""
+    M = spd(rng, n)
+    kp, ki = 0.6, 20.0
+    b = (1 - 1e-7) * ki * np.linalg.norm(M, 2) / (kp + 1)
+    B, Kp, Ki = scalar_gains(n, kp, ki, b)
+    nu = -np_nu_min(M, B, Kp, Ki, OMEGA)
+    # (no t = 1: ν_min = -tol is a tie that rounding decides either way)
+    return [(f"tol = {t:.3g} |ν_min|", M, B, Kp, Ki, t * nu, None) for t in np.geomspace(0.2, 5.0, 14)]
+
+
+FAST_SIZES = (1, 2, 3, 4)
+
+
+def _fast_cases():
+    cases = {}
+    for n in FAST_SIZES:
+        rng = np.random.default_rng(SEED + 100 + n)
+        cases[n] = _threshold_cases(rng, n) + _channel_cases(rng, n) + _generic_cases(rng, n)
+        if n > 1:  # n = 1: ν = ±1, no band to probe
+            cases[n] += _zone_cases(rng, n)
+    return cases
+
+
+FAST_CASES = _fast_cases()
+_FAST_OUT = {}
+
+
+def _batched(f):
+    """``vmap`` of ``f(M, B, Kp, Ki, omega, tol)`` over all but ω; called as (M, B, Kp, Ki, tol, ω)."""
+    return lambda *x: jax.vmap(f, in_axes=(0, 0, 0, 0, None, 0))(*x[:4], x[5], x[4])
+
+
+def fast_results():
+    """{n: (passive, verified, reference verdict, ν_min by NumPy)} for FAST_CASES[n]."""
+    if not _FAST_OUT:
+        stacks = [tuple(jnp.asarray(np.stack([c[k] for c in FAST_CASES[n]])) for k in range(1, 6))
+                  for n in FAST_SIZES]
+        om = jnp.asarray(OMEGA)
+        fast, ref = jax.jit(lambda st: ([_batched(pas.joint_torque_passivity_fast)(*x[:4], x[4], om) for x in st],
+                                        [_batched(pas.joint_torque_passivity)(*x[:4], x[4], om)[2] for x in st])
+                            )(stacks)
+        for n, (ok, ver), r in zip(FAST_SIZES, fast, ref):
+            nu = np.array([np_nu_min(c[1], c[2], c[3], c[4], OMEGA) for c in FAST_CASES[n]])
+            _FAST_OUT[n] = (np.asarray(ok), np.asarray(ver), np.asarray(r), nu)
+    return _FAST_OUT
+
+
+@pytest.mark.parametrize("n", FAST_SIZES)
+def test_joint_torque_fast_matches_the_reference_where_verified(n):
+    ok, ver, ref, nu = fast_results()[n]
+    cases = FAST_CASES[n]
+    assert ok.shape == ver.shape == (len(cases),)
+    for c, o, v, r in zip(cases, ok, ver, ref):
+        if v:
+            assert o == r, c[0]
+    # both verdicts occur among the verified cases (the comparison is not vacuous)
+    assert ok[ver].any() and not ok[ver].all()
+
+
+@pytest.mark.parametrize("n", FAST_SIZES)
+def test_joint_torque_fast_closed_form_cases(n):
+    """Prop. 2 (24) with scalar gains, and its channel-wise form, 0.1 % on either side:
+    verified, and the verdict is the closed form's (the reference agrees too)."""
+    ok, ver, ref, _ = fast_results()[n]
+    checked = 0
+    for c, o, v, r in zip(FAST_CASES[n], ok, ver, ref):
+        expected = c[6]
+        if expected is None:
+            continue
+        checked += 1
+        assert v, c[0]
+        assert o == expected, c[0]
+        assert r == expected, c[0]
+    assert checked == 6
+
+
+@pytest.mark.parametrize("n", FAST_SIZES)
+def test_joint_torque_fast_unverified_only_near_the_tolerance(n):
+    """||H||_F/√n <= max|λ(H)| <= ||H||_F, so the two inertia tests of the fast verdict
+    decide every grid point except where ν(ω) is within a factor √n of -tol: verified
+    may be False only for ν_min in (-tol √n, -tol/√n] (here with a 1e-6 relative slack for
+    the rounding of ν). For n = 1, max|λ| = ||H||_F: always verified."""
+    ok, ver, ref, nu = fast_results()[n]
+    tol = np.array([c[5] for c in FAST_CASES[n]])
+    slack = 1e-6
+    outside = (nu > -tol / np.sqrt(n) * (1 - slack)) | (nu <= -tol * np.sqrt(n) * (1 + slack))
+    for c, v, out in zip(FAST_CASES[n], ver, outside):
+        if out:
+            assert v, (c[0], c[5])
+    if n == 1:
+        assert ver.all()
+        return
+    # the tol scan straddles the reference's threshold ν_min = -tol
+    zone = [k for k, c in enumerate(FAST_CASES[n]) if c[0].startswith("tol =")]
+    assert (nu[zone] >= -tol[zone]).any() and (nu[zone] < -tol[zone]).any()
+    assert ref[zone].any() and not ref[zone].all()
+
+
+@pytest.mark.parametrize("n", FAST_SIZES)
+def test_joint_torque_fast_verified_away_from_the_tolerance(n):
+    """|ν_min| >= 10 tol √n: verified, whatever the gains."""
+    ok, ver, ref, nu = fast_results()[n]
+    tol = np.array([c[5] for c in FAST_CASES[n]])
+    far = np.abs(nu) >= 10 * tol * np.sqrt(n)
+    assert far.sum() >= 10
+    assert ver[far].all()
+    np.testing.assert_array_equal(ok[far], ref[far])
+
+
+def test_joint_torque_fast_has_no_lapack_call():
+    n = 3
+    x = jnp.zeros((4, n, n))
+    f = jax.vmap(pas.joint_torque_passivity_fast, in_axes=(0, 0, 0, 0, None))
+    text = jax.jit(f).lower(x, x, x, x, jnp.asarray(OMEGA)).as_text().lower()
+    assert "lapack" not in text
+    g = jax.vmap(pas.joint_torque_passivity, in_axes=(0, 0, 0, 0, None))
+    ref = jax.jit(g).lower(x, x, x, x, jnp.asarray(OMEGA)).as_text().lower()
+    assert "lapack" in ref  # the reference does call LAPACK: the grep sees it
+
+
+# ------------------------------------------------------------------ modal closed forms
+def test_modal_closed_forms_against_numpy():
+    """poles = eig(-M⁻¹B), K0 = J B⁻¹ Ki JᵀS, lim s Y_w = J M⁻¹ (Jᵀ + Kp JᵀS), for random
+    J (6 × n), S diagonal 0/1, SPD M and B, general (non-symmetric) Kp and Ki."""
+    rng = np.random.default_rng(SEED + 200)
+    k = 6
+    data, f = {}, jax.vmap(lambda *a: pas.modal_closed_forms(pas.force_modal_factors(*a)))
+    for n in (1, 3, 4):  # n = 3: the paper's MC2E, n = 4: the fulcrum sweep
+        J = rng.standard_normal((k, 6, n))
+        M = np.stack([spd(rng, n) for _ in range(k)])
+        B = np.stack([10.0 * spd(rng, n) for _ in range(k)])
+        Kp = rng.standard_normal((k, n, n))
+        Ki = rng.standard_normal((k, n, n))
+        S = np.stack([np.diag(rng.integers(0, 2, 6).astype(float)) for _ in range(k)])
+        S[0] = np.eye(6)
+        S[1] = np.zeros((6, 6))
+        data[n] = (J, M, B, Kp, Ki, S)
+    out = jax.jit(lambda d: {n: f(*x) for n, x in d.items()})(jax.tree.map(jnp.asarray, data))
+    for n, (J, M, B, Kp, Ki, S) in data.items():
+        poles, K0, Kinf = map(np.asarray, out[n])
+        JtS = np.swapaxes(J, 1, 2) @ S
+        K0_ref = J @ np.linalg.solve(B, Ki @ JtS)
+        Kinf_ref = J @ np.linalg.solve(M, np.swapaxes(J, 1, 2) + Kp @ JtS)
+        poles_ref = np.linalg.eigvals(-np.linalg.solve(M, B))
+        assert poles.shape == (k, n) and K0.shape == Kinf.shape == (k, 6, 6)
+        for i in range(k):
+            kappa = np.linalg.cond(M[i]) * np.linalg.cond(B[i])
+            atol = 1e-13 * kappa
+            np.testing.assert_allclose(K0[i], K0_ref[i], rtol=0, atol=atol * np.max(np.abs(K0_ref[i])) + 1e-300)
+            np.testing.assert_allclose(Kinf[i], Kinf_ref[i], rtol=0, atol=atol * np.max(np.abs(Kinf_ref[i])))
+            assert np.max(np.abs(poles_ref[i].imag)) <= 1e-10 * np.max(np.abs(poles_ref[i]))  # real, M B SPD
+            np.testing.assert_allclose(np.sort(poles[i].real), np.sort(poles_ref[i].real), rtol=atol)
+            np.testing.assert_array_equal(poles[i].imag, 0.0)
+        assert np.all(np.asarray(K0[1]) == 0)  # S = 0: no integral action seen at the port
+
+
+def test_closed_form_conditions_against_numpy():
+    """(1)-(2) and the ω -> ∞ part of Property 1, with a NumPy oracle: poles in Re s < 0,
+    residue and Markov parameter Hermitian PSD (to tol relative to their largest entry)."""
+    rng = np.random.default_rng(SEED + 201)
+    tol = 1e-9
+
+    def herm_psd(K):
+        top = np.max(np.abs(K))
+        if top == 0:
+            return True
+        S_ = 0.5 * (K + K.conj().T) / top
+        return np.max(np.abs(K - K.conj().T)) <= tol * top and np.linalg.eigvalsh(S_)[0] >= -tol
+
+    cases = []
+    for k in range(8):  # Kp scalar or not (Markov symmetric or not), Ki scalar or SPD (residue B⁻¹Ki)
+        n = 3
+        M, B = spd(rng, n), 10.0 * spd(rng, n)
+        Kp = 0.7 * np.eye(n) if k % 2 == 0 else np.diag(rng.uniform(0.1, 2.0, n))
+        Ki = 2.0 * np.eye(n) if k % 4 < 2 else spd(rng, n)
+        cases.append((M, B, Kp, Ki))
+    eye = np.eye(3)
+    forms = jax.jit(jax.vmap(lambda *a: pas.modal_closed_forms(pas.force_modal_factors(jnp.eye(3), *a, jnp.eye(3)))))
+    poles, K0, Kinf = map(np.asarray, forms(*(jnp.asarray(np.stack(x)) for x in zip(*cases))))
+    extra = [  # constructed closed forms: unstable pole, pole on jR, indefinite residue, Markov not symmetric
+        (np.array([-1.0, 0.5 + 1j, 0.5 - 1j]), eye, eye, False),
+        (np.array([-1.0, 1j, -1j]), eye, eye, False),
+        (np.array([-1.0, -2.0, -3.0]), np.diag([1.0, 1.0, -1e-3]), eye, False),
+        (np.array([-1.0, -2.0, -3.0]), np.diag([1.0, 1.0, -1e-12]), eye, True),  # within tol
+        (np.array([-1.0, -2.0, -3.0]), eye, eye + np.triu(np.full((3, 3), 1e-6), 1), False),
+        (np.array([-1.0, -2.0, -3.0]), np.zeros((3, 3)), eye, True),
+    ]
+    P = np.concatenate([poles, np.stack([e[0] for e in extra])]).astype(complex)
+    R = np.concatenate([K0, np.stack([e[1] for e in extra])]).astype(complex)
+    K = np.concatenate([Kinf, np.stack([e[2] for e in extra])]).astype(complex)
+    got = np.asarray(jax.jit(jax.vmap(lambda p, r, k: pas.closed_form_conditions(p, r, k, tol)))(P, R, K))
+    for i in range(len(P)):
+        scale = max(1.0, np.max(np.abs(P[i])))
+        oracle = bool(np.all(P[i].real < -tol * scale) and herm_psd(R[i]) and herm_psd(K[i]))
+        assert got[i] == oracle, i
+    for i, e in enumerate(extra):
+        assert got[len(cases) + i] == e[3], i
+    assert got[: len(cases)].any() and not got[: len(cases)].all()

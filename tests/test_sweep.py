@@ -127,3 +127,45 @@ def test_assumption1_threshold_near_the_tip_singularity(d4, defined):
     assert bool(v.mask[0, 0, 0, 0, 0, 0, 0]) is (not defined)
     assert np.all(np.isfinite(v.data[~v.mask]))
     assert np.all(np.isfinite(res.variables["spectral_abscissa"].data[~res.variables["spectral_abscissa"].mask]))
+
+
+_KINDS = [("force", ""),  # the other kinds: ~12 s each, full suite only
+          *(pytest.param(k, e, marks=pytest.mark.slow) for k, e in
+            [("joint_torque", ""), ("velocity", ""), ("damping_force", "damper = [30.0, 30.0, 30.0, 3.0, 3.0, 3.0]"),
+             ("damping_velocity", "a = 0.05")])]
+
+
+def _lowered_lapack_calls(plan, stage):
+    """Names of the LAPACK custom calls in the lowered ``jit(vmap(kernel))`` of a stage."""
+    import re
+
+    import jax
+
+    kin = [np.asarray(x) for x in jax.jit(jax.vmap(plan.kernel("kinematics")))(plan.Q[:2])]
+    if stage == "kinematics":
+        args = [plan.Q[:2]]
+    else:
+        args = [jax.tree_util.tree_map(lambda a: np.asarray(a)[np.arange(2) % len(a)], g)
+                for g in plan.groups(stage, kin)]
+    text = jax.jit(jax.vmap(plan.kernel(stage))).lower(*args).as_text()
+    return sorted(set(re.findall(r"lapack_\w+", text)))
+
+
+@pytest.mark.parametrize("kind,extra", _KINDS)
+def test_stages_declared_lapack_free_have_no_lapack_call(kind, extra):
+    """``Plan.lapack_free`` decides which stages are sharded over several host devices
+    (batched LAPACK on several devices at once can deadlock, docs/notes.md): check it
+    against the compiled program. The force controller, the tool's main case, must be
+    LAPACK-free in every stage."""
+    text = shrink(PAPER, theta1="[0.1, 0.2]", theta2="[0.3]", contact="[0.0, 0.35]",
+                  omega='{ start = 1e-2, stop = 1e2, num = 4, spacing = "log" }')
+    text = text.replace('kind = "force"', f'kind = "{kind}"' + (f"\n{extra}" if extra else ""))
+    plan = kdm_sweep.sweep.Plan.from_text(text)
+    for stage in plan.stages:
+        calls = _lowered_lapack_calls(plan, stage)
+        if plan.lapack_free(stage):
+            assert calls == [], (kind, stage, calls)
+        else:
+            assert calls, (kind, stage)  # the declaration is not needlessly conservative
+    if kind == "force":
+        assert all(plan.lapack_free(s) for s in plan.stages)

@@ -10,7 +10,8 @@ from kdm_sweep import passivity as pas
 from kdm_sweep import validate as val
 
 
-@pytest.mark.parametrize("prop", ["prop2", "prop3", "prop4", "prop5"])
+@pytest.mark.parametrize("prop", ["prop2", pytest.param("prop3", marks=pytest.mark.slow),  # prop3: ~55 s; CI runs
+                                  "prop4", "prop5"])                                    # the test below
 def test_validators_pass_at_reduced_size(prop):
     rep = val.run(prop)
     assert rep.ok, val.format_report(rep)
