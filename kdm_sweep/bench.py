@@ -12,10 +12,11 @@ Peers: the same maths with NumPy on stacked arrays (``np.linalg.solve`` /
 (``ss(...).frequency_response`` and ``ispassive``) on a subset, reported per system.
 
 FLOP count per W1 evaluation (documented, nominal, for kdm_sweep's structured path of
-:mod:`kdm_sweep.spectral`, n = 3): forming ``A``, ``C``, ``G = C Cᴴ`` from the modal
-factors ≈ 420; scaling and the sextic ``q`` ≈ 220; two inertia tests ≈ 120; Laguerre
-steps ≈ 48 each, ≈ 12 per evaluation (mean over W1, both extremes) ≈ 580; Newton
-polish ≈ 120 each, ≈ 2 per evaluation ≈ 240: ``FLOPS_W1 = 1,580``. (The
+:mod:`kdm_sweep.spectral`, n = 3): forming ``A`` (≈ 110) and ``G = Ut D Γ D̄ Utᵀ``
+(Gram form, triangular ``Ut``, ≈ 140) from the modal factors ≈ 250; scaling and the
+sextic ``q`` ≈ 220; the inertia tests of the check ≈ 120; Laguerre steps ≈ 48 each,
+≈ 12 per evaluation (mean over W1, both extremes) ≈ 580; Newton polish ≈ 120 each,
+≈ 2 per evaluation ≈ 240: ``FLOPS_W1 = 1,410``. (The
 straightforward route, a solve per ω and a Hermitian 6×6 ``eigvalsh``, is ≈ 2,000
 flops of LAPACK-counted work, and ~1/12 of the speed.) Per W2 system, for the
 characteristic-polynomial path of :mod:`kdm_sweep.hurwitz` (n = 3, degree 9): the pencil
@@ -41,9 +42,9 @@ from . import sweep
 from .config import all_selections, selection_matrix
 from .robots import MC2E
 
-FLOPS_W1 = 420 + 220 + 120 + 580 + 240
+FLOPS_W1 = 250 + 220 + 120 + 580 + 240
 FLOPS_W2 = 1000 + 1600 + 6800 + 600
-W2_BATCH = 8192  # systems per call (measured best: 4096 ~10 % and 16384 ~4 % slower)
+W2_BATCH = 8192  # systems per call and device (measured best on XLA:CPU; the sweep uses the same)
 
 
 def workload(scale: int = 1, reduced: bool = False):
@@ -123,7 +124,7 @@ def kdm_w2(w, J, r, chunk=None):
     f = sweep.compile_points(point)
     S, K = w["S"], w["K"]
     ndev = jax.local_device_count()
-    chunk = -(-min(chunk or W2_BATCH, len(grid)) // ndev) * ndev
+    chunk = -(-min(chunk or W2_BATCH * ndev, len(grid)) // ndev) * ndev
 
     def run_chunk(g):
         return f(J[g[:, 0]], r[g[:, 0], g[:, 2]], S[g[:, 1]], K[g[:, 3]])
