@@ -169,3 +169,18 @@ def test_stages_declared_lapack_free_have_no_lapack_call(kind, extra):
             assert calls, (kind, stage)  # the declaration is not needlessly conservative
     if kind == "force":
         assert all(plan.lapack_free(s) for s in plan.stages)
+
+
+def test_keep_selects_exactly_the_points_where_assumption1_holds():
+    """Passivity and closed-loop points where Assumption 1 fails are stored masked and not
+    computed (``Plan.keep``): the flat-index mask must be ``defined[config, selection]``."""
+    plan = kdm_sweep.sweep.Plan.from_text(small_paper())
+    rng = np.random.default_rng(7)
+    defined = rng.random((len(plan.Q), len(plan.S))) < 0.6
+    assert plan.keep("conditions", defined) is None and plan.keep("passivity", None) is None
+    for stage in ("passivity", "closed_loop"):
+        sizes = plan.sizes(stage)
+        idx = np.arange(int(np.prod(sizes)))
+        got = plan.keep(stage, defined)(idx)
+        multi = np.unravel_index(idx, sizes)
+        assert np.array_equal(got, np.array([defined[c, s] for c, s in zip(multi[0], multi[2])]))
