@@ -15,8 +15,9 @@ import scipy.linalg as sla
 import control
 
 import kdm_sweep  # noqa: F401  (x64)
-from kdm_sweep import admittance as adm
-
+from kdm_sweep.physics import admittance as adm
+from kdm_sweep.controllers import force as fc
+from kdm_sweep.controllers import joint_torque as jt
 SEED = 777
 OMEGA = np.logspace(-3, 4, 29)
 
@@ -88,7 +89,7 @@ def test_joint_torque_admittance_against_numpy():
     rng = np.random.default_rng(SEED + 1)
     for n in (1, 3, 4):
         M, B, Kp, Ki = spd(rng, n), spd(rng, n), spd(rng, n), spd(rng, n)
-        f = jax.jit(jax.vmap(lambda s: adm.joint_torque_admittance(s, M, B, Kp, Ki)))
+        f = jax.jit(jax.vmap(lambda s: jt.joint_torque_admittance(s, M, B, Kp, Ki)))
         ss_ = np.r_[1j * OMEGA, 0.3 + 2j, -0.1 + 0.5j]
         got = np.asarray(f(jnp.asarray(ss_)))
         for k, s in enumerate(ss_):
@@ -99,7 +100,7 @@ def test_joint_torque_admittance_against_numpy():
 def test_force_admittance_against_numpy(n, mask):
     rng = np.random.default_rng(SEED + 2 + n)
     c = rand_case(rng, n, mask)
-    f = jax.jit(jax.vmap(lambda s: adm.force_admittance(s, c["J"], c["M"], c["B"], c["Kp"], c["Ki"], c["S"])))
+    f = jax.jit(jax.vmap(lambda s: fc.force_admittance(s, c["J"], c["M"], c["B"], c["Kp"], c["Ki"], c["S"])))
     ss_ = np.r_[1j * OMEGA, 0.3 + 2j]
     got = np.asarray(f(jnp.asarray(ss_)))
     for k, s in enumerate(ss_):
@@ -114,7 +115,7 @@ def test_force_admittance_against_python_control(n, mask):
     sys = ss_Yw(**c)
     ref = sys.frequency_response(OMEGA).complex  # (6, 6, nω)
     ref_call = sys(1j * OMEGA)
-    f = jax.jit(jax.vmap(lambda w: adm.force_admittance(1j * w, c["J"], c["M"], c["B"], c["Kp"], c["Ki"], c["S"])))
+    f = jax.jit(jax.vmap(lambda w: fc.force_admittance(1j * w, c["J"], c["M"], c["B"], c["Kp"], c["Ki"], c["S"])))
     got = np.moveaxis(np.asarray(f(jnp.asarray(OMEGA))), 0, -1)
     for k in range(OMEGA.size):
         assert rel_err(got[..., k], ref[..., k]) < 1e-9
@@ -125,7 +126,7 @@ def test_joint_torque_admittance_against_python_control():
     rng = np.random.default_rng(SEED + 4)
     M, B, Kp, Ki = spd(rng, 3), spd(rng, 3), spd(rng, 3), spd(rng, 3)
     ref = ss_Ytau(M, B, Kp, Ki).frequency_response(OMEGA).complex
-    f = jax.jit(jax.vmap(lambda w: adm.joint_torque_admittance(1j * w, M, B, Kp, Ki)))
+    f = jax.jit(jax.vmap(lambda w: jt.joint_torque_admittance(1j * w, M, B, Kp, Ki)))
     got = np.moveaxis(np.asarray(f(jnp.asarray(OMEGA))), 0, -1)
     for k in range(OMEGA.size):
         assert rel_err(got[..., k], ref[..., k]) < 1e-9
@@ -136,7 +137,7 @@ def test_finite_poles_against_state_space():
     rng = np.random.default_rng(SEED + 5)
     for n in (1, 3, 4):
         M, B, Kp, Ki = spd(rng, n), spd(rng, n), spd(rng, n), spd(rng, n)
-        got = np.sort_complex(np.asarray(adm.finite_poles(jnp.asarray(M), jnp.asarray(B))))
+        got = np.sort_complex(np.asarray(jt.finite_poles(jnp.asarray(M), jnp.asarray(B))))
         # roots of det(M s + B) = generalized eigenvalues of (-B, M)
         ref = np.sort_complex(sla.eigvals(-B, M))
         np.testing.assert_allclose(got, ref, rtol=1e-10, atol=1e-12)
@@ -151,8 +152,8 @@ def test_joint_torque_residue_and_markov_against_limits():
     rng = np.random.default_rng(SEED + 6)
     for n in (1, 3, 4):
         M, B, Kp, Ki = spd(rng, n), spd(rng, n), spd(rng, n), spd(rng, n)
-        K0 = np.asarray(adm.joint_torque_residue0(jnp.asarray(B), jnp.asarray(Ki)))
-        Kinf = np.asarray(adm.joint_torque_markov(jnp.asarray(M), jnp.asarray(Kp)))
+        K0 = np.asarray(jt.joint_torque_residue0(jnp.asarray(B), jnp.asarray(Ki)))
+        Kinf = np.asarray(jt.joint_torque_markov(jnp.asarray(M), jnp.asarray(Kp)))
         # numerical limits: s Y(s) at small and large s (errors O(s), O(1/s))
         for s in (1e-7, 1j * 1e-7):
             assert rel_err(K0, s * np_Ytau(s, M, B, Kp, Ki)) < 1e-5
@@ -167,8 +168,8 @@ def test_joint_torque_residue_and_markov_against_limits():
 def test_force_residue_and_markov_against_limits(n, mask):
     rng = np.random.default_rng(SEED + 7 + n)
     c = rand_case(rng, n, mask)
-    K0 = np.asarray(adm.force_residue0(c["J"], c["B"], c["Ki"], c["S"]))
-    Kinf = np.asarray(adm.force_markov(c["J"], c["M"], c["Kp"], c["S"]))
+    K0 = np.asarray(fc.force_residue0(c["J"], c["B"], c["Ki"], c["S"]))
+    Kinf = np.asarray(fc.force_markov(c["J"], c["M"], c["Kp"], c["S"]))
     for s in (1e-7, 1j * 1e-7):
         assert rel_err(K0, s * np_Yw(s, **c)) < 1e-5
     for s in (1e8, 1j * 1e8):
@@ -185,5 +186,5 @@ def test_force_admittance_reduces_to_joint_torque_when_S_is_identity():
     n = 3
     J, M, B, Kp, Ki = rng.standard_normal((6, n)), spd(rng, n), spd(rng, n), spd(rng, n), spd(rng, n)
     for w in (0.01, 1.0, 300.0):
-        Yw = np.asarray(adm.force_admittance(1j * w, J, M, B, Kp, Ki, np.eye(6)))
+        Yw = np.asarray(fc.force_admittance(1j * w, J, M, B, Kp, Ki, np.eye(6)))
         np.testing.assert_allclose(Yw, J @ np_Ytau(1j * w, M, B, Kp, Ki) @ J.T, rtol=1e-11, atol=1e-13)

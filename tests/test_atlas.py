@@ -12,6 +12,8 @@ baselines with ``pytest tests/test_atlas.py -k image --mpl-generate-path=tests/b
 import hashlib
 import re
 import shutil
+import subprocess
+import sys
 from pathlib import Path
 
 import h5py
@@ -22,8 +24,8 @@ import pytest
 
 import kdm_sweep
 from kdm_sweep.atlas import passivity_panel_figure, prop2_plane_figure, render_atlas
-from kdm_sweep.extras import add_extras
-from kdm_sweep.store import write_result
+from kdm_sweep.apps.extras import add_extras
+from kdm_sweep.io.store import write_result
 
 pypdf = pytest.importorskip("pypdf")
 
@@ -236,7 +238,7 @@ def test_one_dof(files):
 
 
 def test_not_a_result_file(tmp_path):
-    from kdm_sweep.store import ResultFileError
+    from kdm_sweep.io.store import ResultFileError
 
     bad = tmp_path / "x.h5"
     with h5py.File(bad, "w") as f:
@@ -244,6 +246,37 @@ def test_not_a_result_file(tmp_path):
     with pytest.raises(ResultFileError):
         render_atlas(bad, tmp_path / "x.pdf")
     assert not (tmp_path / "x.pdf").exists()
+
+
+def _contact_file(path, long_name=None):
+    """A result file with nothing but a contact coordinate (no engine needed)."""
+    with h5py.File(path, "w") as f:
+        f.attrs["schema_version"] = 1
+        f.attrs["kdm_sweep_version"] = "test"
+        f.attrs["robot"] = "mc2e"  # the label must not depend on the robot's name
+        d = f.create_dataset("contact", data=np.linspace(0.0, 0.3, 4))
+        d.attrs["units"] = "m"
+        d.attrs["kind"] = "contact"
+        if long_name is not None:
+            d.attrs["long_name"] = long_name
+        d.make_scale("contact")
+    return path
+
+
+@pytest.mark.parametrize("long_name, label", [("distance from the tip", "contact δ (distance from the tip) [m]"),
+                                              (None, "contact δ [m]")])
+def test_contact_label_from_long_name(tmp_path, long_name, label):
+    from kdm_sweep.atlas.layout import axis_label
+    from kdm_sweep.atlas.reader import AtlasData
+
+    res = AtlasData(_contact_file(tmp_path / "contact.h5", long_name))
+    assert axis_label(res, "contact") == label
+
+
+def test_atlas_imports_neither_jax_nor_matplotlib():
+    code = "import sys, kdm_sweep.atlas; print([m for m in ('jax', 'matplotlib') if m in sys.modules])"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
 
 
 # ------------------------------------------------------------------ image comparison

@@ -5,7 +5,7 @@ import h5py
 import numpy as np
 import pytest
 
-from kdm_sweep.cli import main
+from kdm_sweep.apps.cli import main
 
 from helpers import small_paper
 

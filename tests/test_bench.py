@@ -2,7 +2,7 @@
 
 import json
 
-from kdm_sweep.cli import main
+from kdm_sweep.apps.cli import main
 
 
 def test_bench_reduced_agrees_with_numpy_and_python_control(capsys):

@@ -11,8 +11,8 @@ import h5py
 import numpy as np
 import pytest
 
-from kdm_sweep.checkpoint import RunLock
-from kdm_sweep.cli import main
+from kdm_sweep.engine.checkpoint import RunLock
+from kdm_sweep.apps.cli import main
 
 from helpers import small_paper
 
@@ -20,7 +20,7 @@ KILLS = 10
 
 
 def _cmd(sweep, out, *extra):
-    return [sys.executable, "-m", "kdm_sweep.cli", "run", str(sweep), "-o", str(out), "--quiet", *extra]
+    return [sys.executable, "-m", "kdm_sweep", "run", str(sweep), "-o", str(out), "--quiet", *extra]
 
 
 def _arrays(path):

@@ -6,7 +6,7 @@ import sys
 
 import pytest
 
-from kdm_sweep.cli import main
+from kdm_sweep.apps.cli import main
 
 from helpers import small_paper
 
@@ -42,7 +42,7 @@ def test_bad_input_one_line_exit_2_nothing_written(tmp_path, mutate, message):
     src = tmp_path / "bad.toml"
     src.write_text(mutate(small_paper()))
     out = tmp_path / "o.h5"
-    p = subprocess.run([sys.executable, "-m", "kdm_sweep.cli", "run", str(src), "-o", str(out)],
+    p = subprocess.run([sys.executable, "-m", "kdm_sweep", "run", str(src), "-o", str(out)],
                        capture_output=True, text=True)
     assert p.returncode == 2
     assert message in p.stderr and "Traceback" not in p.stderr

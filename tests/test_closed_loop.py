@@ -21,12 +21,12 @@ import jax
 import jax.numpy as jnp
 
 import kdm_sweep  # noqa: F401  (x64)
-from kdm_sweep import closed_loop as cl
-
+from kdm_sweep.physics import environment as cl
+from kdm_sweep.controllers import force as fc
 SEED = 2010
 COMPONENTS = ("fx", "fy", "fz", "mx", "my", "mz")
 
-state_matrix = jax.jit(cl.force_state_matrix)
+state_matrix = jax.jit(fc.force_state_matrix)
 
 
 def sel(label):

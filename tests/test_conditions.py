@@ -16,8 +16,7 @@ import numpy as np
 import pytest
 
 import kdm_sweep  # noqa: F401  (x64)
-from kdm_sweep import conditions as cond
-
+from kdm_sweep.physics import conditions as cond
 SEED = 1234
 COMPONENTS = ("fx", "fy", "fz", "mx", "my", "mz")
 

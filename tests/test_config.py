@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from kdm_sweep.config import (IDENTITY_LABEL, ConfigError, all_selections, axis_values, parse_sweep,
+from kdm_sweep.io.config import (IDENTITY_LABEL, ConfigError, all_selections, axis_values, parse_sweep,
                               selection_label, selection_matrix)
 
 from helpers import ONE_DOF, PAPER, shrink

@@ -37,12 +37,16 @@ import jax
 import jax.numpy as jnp
 
 import kdm_sweep
-from kdm_sweep import admittance as adm
-from kdm_sweep import closed_loop as cl
-from kdm_sweep import passivity as pas
-from kdm_sweep.config import ConfigError
+from kdm_sweep.physics import admittance as adm
+from kdm_sweep.physics import environment as cl
+from kdm_sweep.physics import passivity as pas
+from kdm_sweep.io.config import ConfigError
 from kdm_sweep.robots import MC2E
-from kdm_sweep.sweep import Plan
+from kdm_sweep.controllers import Point
+from kdm_sweep.engine.plan import Plan
+from kdm_sweep.controllers import damping_force as dfc
+from kdm_sweep.controllers import damping_velocity as dvc
+from kdm_sweep.controllers import velocity as vc
 
 from helpers import ROOT, shrink
 
@@ -57,15 +61,15 @@ CONFIGS = [Q_PAPER, (-0.5, 0.4, 0.12), (0.6, 0.3, 0.03)]
 LABELS = ["fx,fy,fz", "fz,mx,my", "fx,mx,mz", "fy,fz,my"]
 OMEGA = np.logspace(-3, 4, 256)
 # the kernels, jitted once (fixed shapes: n = 3, 256 frequencies), as the sweep runs them
-velocity_admittance = jax.jit(adm.velocity_admittance)
-damping_force_admittance = jax.jit(adm.damping_force_admittance)
-damping_velocity_admittance = jax.jit(adm.damping_velocity_admittance)
-velocity_state_matrix = jax.jit(cl.velocity_state_matrix)
-damping_force_state_matrix = jax.jit(cl.damping_force_state_matrix)
-damping_velocity_state_matrix = jax.jit(cl.damping_velocity_state_matrix)
-velocity_passivity = jax.jit(pas.velocity_passivity)
-damping_force_passivity = jax.jit(pas.damping_force_passivity)
-damping_velocity_passivity = jax.jit(pas.damping_velocity_passivity)
+velocity_admittance = jax.jit(vc.velocity_admittance)
+damping_force_admittance = jax.jit(dfc.damping_force_admittance)
+damping_velocity_admittance = jax.jit(dvc.damping_velocity_admittance)
+velocity_state_matrix = jax.jit(vc.velocity_state_matrix)
+damping_force_state_matrix = jax.jit(dfc.damping_force_state_matrix)
+damping_velocity_state_matrix = jax.jit(dvc.damping_velocity_state_matrix)
+velocity_passivity = jax.jit(vc.velocity_passivity)
+damping_force_passivity = jax.jit(dfc.damping_force_passivity)
+damping_velocity_passivity = jax.jit(dvc.damping_velocity_passivity)
 S_POINTS = np.r_[1j * np.array([1e-2, 0.3, 7.0, 150.0, 3e3]), 0.4 + 2.0j, -0.05 + 11.0j]
 
 
@@ -270,7 +274,7 @@ def test_damping_force_admittance_against_eq38(q):
     J, M, _, _ = mc2e(q)
     B, Kp, Ki = _random_gains(rng, 3)
     D = spd(rng, 6) * 30.0
-    P40 = np.asarray(adm.damping_matrix_eq40(J, D))
+    P40 = np.asarray(dfc.damping_matrix_eq40(J, D))
     np.testing.assert_allclose(P40, J.T @ D @ J, rtol=1e-13)
     for label in LABELS:
         R = reduction(label)
@@ -280,7 +284,7 @@ def test_damping_force_admittance_against_eq38(q):
         assert rel_err(P40, J.T @ Dc40 @ R @ J) < 1e-11
         dt = 70.0
         Dc43 = dcal_eq43(dt * np.eye(3), R)
-        P43 = np.asarray(adm.damping_matrix_eq43(J, sel(label), dt))
+        P43 = np.asarray(dfc.damping_matrix_eq43(J, sel(label), dt))
         assert rel_err(P43, J.T @ Dc43 @ R @ J) < 1e-12
         for s in S_POINTS:
             got = np.asarray(damping_force_admittance(s, J, M, B, Kp, Ki, P40))
@@ -311,7 +315,7 @@ def test_damping_velocity_admittance_against_eq47(q):
         R = reduction(label)
         assumption1_ok(J, R)
         for A in (a * np.linalg.inv(Kp), A_rand):
-            W = np.asarray(adm.inverse_damping_eq48(J, A))
+            W = np.asarray(dvc.inverse_damping_eq48(J, A))
             Dm1 = dm1_eq48(A, J, R)
             assert rel_err(W, np.linalg.inv(R @ J) @ Dm1) < 1e-11
             for s in S_POINTS:
@@ -320,15 +324,24 @@ def test_damping_velocity_admittance_against_eq47(q):
         Dm1 = dm1_naive(a, R)
         W_naive = a * np.linalg.pinv(sel(label) @ J)
         assert rel_err(W_naive, np.linalg.inv(R @ J) @ Dm1) < 1e-10
-        W_plan = np.asarray(plan._extra(jnp.asarray(J), jnp.asarray(sel(label)), jnp.asarray(Kp)))
+        W_plan = np.asarray(_derived(plan.cfg.controller, J, sel(label), Kp))
         assert rel_err(W_plan, W_naive) < 1e-10
         for s in S_POINTS:
             got = np.asarray(damping_velocity_admittance(s, J, M, B, Kp, Ki, W_plan))
             assert rel_err(got, YDm1_paper(s, J, M, B, Kp, Ki, Dm1, R)) < 1e-10, (label, s)
 
 
-def test_plan_extra_matches_the_paper_choices():
-    """Plan._extra: (40) with D = diag(damper), (43) with d̃, (50) A = a Kp⁻¹, explicit A."""
+def _derived(ctrl, J, S, Kp):
+    """The controller's P = Jᵀ𝒟J̃ (damping_force) or W = J̃⁻¹𝒟₋₁ (damping_velocity) at a point."""
+    n = J.shape[1]
+    p = Point(jnp.asarray(J), jnp.eye(n), jnp.asarray(Kp), jnp.eye(n), jnp.eye(n), jnp.asarray(S))
+    if isinstance(ctrl, dfc.DampingForce):
+        return ctrl.damping_matrix(p)
+    return ctrl.inverse_damping_matrix(p)
+
+
+def test_controller_derived_matrices_match_the_paper_choices():
+    """(40) with D = diag(damper), (43) with d̃, (50) A = a Kp⁻¹, explicit A, from the sweep file."""
     J, _, _, _ = mc2e(Q_PAPER)
     Kp = np.diag([0.6, 0.6, 0.6])
     d = [10.0, 20.0, 30.0, 1.0, 2.0, 3.0]
@@ -342,7 +355,7 @@ def test_plan_extra_matches_the_paper_choices():
          np.array([[1.0, 0.2, 0.0], [0.0, 2.0, 0.0], [0.1, 0.0, 3.0]]) @ J.T),
     ]
     for text, ref in cases:
-        got = np.asarray(Plan.from_text(text)._extra(jnp.asarray(J), jnp.asarray(S), jnp.asarray(Kp)))
+        got = np.asarray(_derived(kdm_sweep.parse_sweep(text).controller, J, S, Kp))
         assert rel_err(got, ref) < 1e-12
 
 
@@ -388,13 +401,13 @@ def test_poles_against_realizations_and_characteristic_polynomials(k):
     P43 = 60.0 * J.T @ sel("fx,fy,fz") @ J
     W = A @ J.T
     checks = [
-        (adm.velocity_poles(M, B, Kp, Ki), ss_velocity(J, M, B, Kp, Ki, R), B + Kp, Ki),
-        (adm.damping_force_poles(M, B, Kp, Ki, P40), ss_damping_force(J, M, B, Kp, Ki, dcal_eq40(D, J, R), R),
+        (vc.velocity_poles(M, B, Kp, Ki), ss_velocity(J, M, B, Kp, Ki, R), B + Kp, Ki),
+        (dfc.damping_force_poles(M, B, Kp, Ki, P40), ss_damping_force(J, M, B, Kp, Ki, dcal_eq40(D, J, R), R),
          B + (np.eye(3) + Kp) @ P40, Ki @ P40),
-        (adm.damping_force_poles(M, B, Kp, Ki, P43),
+        (dfc.damping_force_poles(M, B, Kp, Ki, P43),
          ss_damping_force(J, M, B, Kp, Ki, dcal_eq43(60.0 * np.eye(3), R), R),
          B + (np.eye(3) + Kp) @ P43, Ki @ P43),
-        (adm.velocity_poles(M, B, Kp, Ki), ss_damping_velocity_W(J, M, B, Kp, Ki, W), B + Kp, Ki),
+        (vc.velocity_poles(M, B, Kp, Ki), ss_damping_velocity_W(J, M, B, Kp, Ki, W), B + Kp, Ki),
     ]
     for poles, sys, C1, C0 in checks:
         p = np.asarray(poles)
@@ -428,12 +441,12 @@ def test_markov_parameters_and_zero_residue_against_limits(k):
     Wr = A @ J.T
     Wn = 0.2 * np.linalg.inv(R @ J) @ R
     cases = [
-        (adm.velocity_markov(J, M), ss_velocity(J, M, B, Kp, Ki, R), lambda s: Yv_paper(s, J, M, B, Kp, Ki)),
-        (adm.damping_force_markov(J, M, Kp), ss_damping_force(J, M, B, Kp, Ki, dcal_eq40(D, J, R), R),
+        (vc.velocity_markov(J, M), ss_velocity(J, M, B, Kp, Ki, R), lambda s: Yv_paper(s, J, M, B, Kp, Ki)),
+        (dfc.damping_force_markov(J, M, Kp), ss_damping_force(J, M, B, Kp, Ki, dcal_eq40(D, J, R), R),
          lambda s: YD_paper(s, J, M, B, Kp, Ki, dcal_eq40(D, J, R), R)),
-        (adm.damping_velocity_markov(J, M, Kp, Wr), ss_damping_velocity_W(J, M, B, Kp, Ki, Wr),
+        (dvc.damping_velocity_markov(J, M, Kp, Wr), ss_damping_velocity_W(J, M, B, Kp, Ki, Wr),
          lambda s: YDm1_paper(s, J, M, B, Kp, Ki, dm1_eq48(A, J, R), R)),
-        (adm.damping_velocity_markov(J, M, Kp, Wn), ss_damping_velocity_W(J, M, B, Kp, Ki, Wn),
+        (dvc.damping_velocity_markov(J, M, Kp, Wn), ss_damping_velocity_W(J, M, B, Kp, Ki, Wn),
          lambda s: YDm1_paper(s, J, M, B, Kp, Ki, dm1_naive(0.2, R), R)),
     ]
     assert np.all(np.linalg.eigvalsh(P) > 0)
@@ -446,7 +459,7 @@ def test_markov_parameters_and_zero_residue_against_limits(k):
         for s in (1e-8, 1j * 1e-8):
             assert np.max(np.abs(s * f(s))) < 1e-6 * scale
     # the damping_force Markov parameter does not depend on P
-    assert rel_err(np.asarray(adm.damping_force_markov(J, M, Kp)), J @ np.linalg.solve(M, (np.eye(3) + Kp) @ J.T)) < 1e-12
+    assert rel_err(np.asarray(dfc.damping_force_markov(J, M, Kp)), J @ np.linalg.solve(M, (np.eye(3) + Kp) @ J.T)) < 1e-12
 
 
 # ------------------------------------------------------------------ 3. closed loops vs feedback interconnection
@@ -475,17 +488,17 @@ def controller_setup(ctrl, J, M, B, Kp, Ki, label):
     if ctrl.startswith("damping_force"):
         if ctrl.endswith("eq40"):
             D = np.diag([100.0, 80.0, 120.0, 2.0, 3.0, 1.0])
-            P, Dcal = adm.damping_matrix_eq40(J, D), dcal_eq40(D, J, R)
+            P, Dcal = dfc.damping_matrix_eq40(J, D), dcal_eq40(D, J, R)
         else:
-            P, Dcal = adm.damping_matrix_eq43(J, S, 100.0), dcal_eq43(100.0 * np.eye(n), R)
+            P, Dcal = dfc.damping_matrix_eq43(J, S, 100.0), dcal_eq43(100.0 * np.eye(n), R)
         A_of = lambda r, Ke, De: damping_force_state_matrix(J, M, B, Kp, Ki, P, r, Ke, De)  # noqa: E731
         return A_of, ss_damping_force(J, M, B, Kp, Ki, Dcal, R), 6 - n
     if ctrl == "damping_velocity_eq50":
         Am = 0.01 * np.linalg.inv(Kp)
-        W, Dm1 = adm.inverse_damping_eq48(J, Am), dm1_eq48(Am, J, R)
+        W, Dm1 = dvc.inverse_damping_eq48(J, Am), dm1_eq48(Am, J, R)
     elif ctrl == "damping_velocity_eq48":
         Am = np.array([[0.02, 0.005, 0.0], [0.0, 0.01, 0.003], [0.001, 0.0, 0.04]])
-        W, Dm1 = adm.inverse_damping_eq48(J, Am), dm1_eq48(Am, J, R)
+        W, Dm1 = dvc.inverse_damping_eq48(J, Am), dm1_eq48(Am, J, R)
     else:
         W, Dm1 = 0.01 * np.linalg.pinv(S @ J), dm1_naive(0.01, R)
     A_of = lambda r, Ke, De: damping_velocity_state_matrix(J, M, B, Kp, Ki, W, r, Ke, De)  # noqa: E731
@@ -588,9 +601,9 @@ def test_damping_force_passive_under_prop4(q):
     assert 50 * 1.6 / 1.0 - sig > 0  # (24)
     R3 = reduction("fx,fy,fz")
     D_spd = 20 * spd(rng, 6)
-    Ps = [("eq40 diag", adm.damping_matrix_eq40(J, np.diag([100.0] * 6)), dcal_eq40(np.diag([100.0] * 6), J, R3), R3),
-          ("eq40 SPD", adm.damping_matrix_eq40(J, D_spd), dcal_eq40(D_spd, J, R3), R3)]
-    Ps += [(f"eq43 {lab}", adm.damping_matrix_eq43(J, sel(lab), 100.0), dcal_eq43(100.0 * np.eye(3), reduction(lab)),
+    Ps = [("eq40 diag", dfc.damping_matrix_eq40(J, np.diag([100.0] * 6)), dcal_eq40(np.diag([100.0] * 6), J, R3), R3),
+          ("eq40 SPD", dfc.damping_matrix_eq40(J, D_spd), dcal_eq40(D_spd, J, R3), R3)]
+    Ps += [(f"eq43 {lab}", dfc.damping_matrix_eq43(J, sel(lab), 100.0), dcal_eq43(100.0 * np.eye(3), reduction(lab)),
             reduction(lab)) for lab in LABELS]
     for name, P, Dcal, R in Ps:
         P = np.asarray(P)
@@ -617,9 +630,9 @@ def test_damping_force_passivity_boundary_both_sides(dissipation, side):
     R = reduction(label)
     if dissipation == "eq40":
         D = np.diag([200.0, 200.0, 200.0, 5.0, 5.0, 5.0])
-        P, Dcal = np.asarray(adm.damping_matrix_eq40(J, D)), dcal_eq40(D, J, R)
+        P, Dcal = np.asarray(dfc.damping_matrix_eq40(J, D)), dcal_eq40(D, J, R)
     else:
-        P, Dcal = np.asarray(adm.damping_matrix_eq43(J, sel(label), 300.0)), dcal_eq43(300.0 * np.eye(3), R)
+        P, Dcal = np.asarray(dfc.damping_matrix_eq43(J, sel(label), 300.0)), dcal_eq43(300.0 * np.eye(3), R)
     ki_star = _ki_boundary_df(M, P, kp, b)
     ki = ki_star / side
     ki_24 = b * (1 + kp) / np.linalg.svd(M, compute_uv=False)[0]
@@ -639,8 +652,8 @@ def test_damping_force_with_a_non_dissipative_damper_is_not_passive():
     J, M, _, _ = mc2e(Q_PAPER)
     B, Kp, Ki = scalar_gains(3)
     D = -50.0 * np.eye(6)
-    P = np.asarray(adm.damping_matrix_eq40(J, D))
-    poles = np.asarray(adm.damping_force_poles(M, B, Kp, Ki, P))
+    P = np.asarray(dfc.damping_matrix_eq40(J, D))
+    poles = np.asarray(dfc.damping_force_poles(M, B, Kp, Ki, P))
     assert poles.real.max() > 1e-6
     _, _, ok = _verdict("damping_force", J, M, B, Kp, Ki, P)
     assert not bool(ok)
@@ -672,7 +685,7 @@ def test_damping_velocity_eq48_passivity(side, general_A):
     ki = _ki_boundary_dv(M, a, kp, b) / side
     B, Kp, Ki = scalar_gains(3, kp, ki, b)
     Am = a * np.linalg.inv(Kp)  # (50): Kp A = a I
-    W = np.asarray(adm.inverse_damping_eq48(J, Am))
+    W = np.asarray(dvc.inverse_damping_eq48(J, Am))
     R = reduction("fz,mx,my")
     expected = side > 1
     ref = nu_min(lambda s: YDm1_paper(s, J, M, B, Kp, Ki, dm1_eq48(Am, J, R), R), OMEGA)
@@ -689,7 +702,7 @@ def test_damping_velocity_paper_gains_passive_and_naive_selection_not(q):
     𝒟₋₁ = a R (S ≠ I, C1 false) not passive."""
     J, M, _, _ = mc2e(q)
     B, Kp, Ki = scalar_gains(3)
-    W = np.asarray(adm.inverse_damping_eq48(J, 0.01 * np.linalg.inv(Kp)))
+    W = np.asarray(dvc.inverse_damping_eq48(J, 0.01 * np.linalg.inv(Kp)))
     _, _, ok = _verdict("damping_velocity", J, M, B, Kp, Ki, W)
     assert bool(ok)
     for i, label in enumerate(LABELS):
@@ -834,10 +847,10 @@ def test_controller_config_errors_name_the_key(kind, extra, path):
 
 def test_controller_defaults_parse():
     cfg = kdm_sweep.parse_sweep(_sweep_text("damping_force"))
-    p = dict(cfg.controller)
-    assert p["dissipation"] == "eq40"
-    np.testing.assert_array_equal(p["damper"], np.full(6, 100.0))
+    c = cfg.controller
+    assert c.dissipation == "eq40"
+    np.testing.assert_array_equal(c.damper, np.full(6, 100.0))
     cfg = kdm_sweep.parse_sweep(_sweep_text("damping_velocity"))
-    p = dict(cfg.controller)
-    assert p["inverse_damping"] == "eq48" and p["a"] == 0.01 and "A" not in p
-    assert kdm_sweep.parse_sweep(_sweep_text("velocity")).controller == ()
+    c = cfg.controller
+    assert c.inverse_damping == "eq48" and c.a == 0.01 and c.A is None
+    assert kdm_sweep.parse_sweep(_sweep_text("velocity")).controller == vc.Velocity()

@@ -1,5 +1,6 @@
-"""Scale-out on Dask: a loopback LocalCluster gives the local numbers exactly, and resumes
-from the same chunk files."""
+"""Scale-out on Dask: a loopback LocalCluster gives the local numbers (its workers have one
+host device each, the client two: floats to rounding, verdicts and classes exactly), and
+resumes from the same chunk files."""
 
 import shutil
 
@@ -9,9 +10,9 @@ import pytest
 distributed = pytest.importorskip("distributed")
 
 import kdm_sweep  # noqa: E402
-from kdm_sweep.checkpoint import ChunkStore  # noqa: E402
-from kdm_sweep.distributed import DaskExecutor, client_for  # noqa: E402
-from kdm_sweep.sweep import Plan  # noqa: E402
+from kdm_sweep.engine.checkpoint import ChunkStore  # noqa: E402
+from kdm_sweep.engine.distributed import DaskExecutor, client_for  # noqa: E402
+from kdm_sweep.engine.plan import Plan  # noqa: E402
 
 from helpers import small_paper  # noqa: E402
 
@@ -28,7 +29,11 @@ def client():
 def _same(a, b):
     assert a.variables.keys() == b.variables.keys()
     for k in a.variables:
-        assert np.array_equal(a.variables[k].data, b.variables[k].data), k
+        x, y = a.variables[k].data, b.variables[k].data
+        if np.issubdtype(x.dtype, np.floating):
+            np.testing.assert_allclose(x, y, rtol=1e-12, atol=1e-14, err_msg=k)
+        else:
+            assert np.array_equal(x, y), k
 
 
 def test_local_cluster_matches_local_run_and_resumes(client, tmp_path):
@@ -54,7 +59,7 @@ def test_local_cluster_matches_local_run_and_resumes(client, tmp_path):
 
 @pytest.mark.slow  # ~30 s; the cluster path itself is tested above
 def test_cli_workers_flag(tmp_path, capsys):
-    from kdm_sweep.cli import main
+    from kdm_sweep.apps.cli import main
 
     s = tmp_path / "s.toml"
     s.write_text(small_paper(theta1="[0.1]", theta2="[0.2]"))

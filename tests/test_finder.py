@@ -12,8 +12,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from kdm_sweep import finder
-from kdm_sweep.config import parse_sweep
+from kdm_sweep.apps import finder
+from kdm_sweep.io.config import parse_sweep
 from kdm_sweep.robots import MC2E, DHRow, OneDof, Serial
 
 from helpers import ONE_DOF, shrink

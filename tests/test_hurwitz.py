@@ -1,6 +1,6 @@
 """Oracle tests for kdm_sweep/hurwitz.py (eig-free α / class of the force loop).
 
-Oracles: the straightforward path ``cl.spectral_abscissa(cl.force_state_matrix(...))``
+Oracles: the straightforward path ``cl.spectral_abscissa(fc.force_state_matrix(...))``
 + ``cl.stability_class`` (batched LAPACK geev through JAX), and
 ``numpy.linalg.eigvals`` of the same state matrices, independently; ``np.poly(A)``
 for the characteristic polynomial; closed-form roots for the constructed systems.
@@ -30,17 +30,18 @@ import jax
 import jax.numpy as jnp
 
 import kdm_sweep  # noqa: F401  (x64)
-from kdm_sweep import bench
-from kdm_sweep import closed_loop as cl
-from kdm_sweep import hurwitz as hz
-from kdm_sweep.config import selection_matrix
+from kdm_sweep.apps import bench
+from kdm_sweep.physics import environment as cl
+from kdm_sweep.numerics import hurwitz as hz
+from kdm_sweep.io.config import selection_matrix
+from kdm_sweep.controllers import force as fc
 
 CHUNK = 512
 SEED = 2010
 
-_fast = jax.jit(jax.vmap(hz.force_abscissa_class, in_axes=(0,) * 9 + (None,)))
-_charpoly = jax.jit(jax.vmap(hz.force_charpoly))
-_state = jax.jit(jax.vmap(cl.force_state_matrix))
+_fast = jax.jit(jax.vmap(fc.force_abscissa_class, in_axes=(0,) * 9 + (None,)))
+_charpoly = jax.jit(jax.vmap(fc.force_charpoly))
+_state = jax.jit(jax.vmap(fc.force_state_matrix))
 
 
 @jax.jit
@@ -132,8 +133,8 @@ def test_pencil_determinant_is_the_characteristic_polynomial():
     rng = np.random.default_rng(SEED)
     for n in (2, 3):
         args = [x[0] for x in random_cases(n, 1, SEED + n, damping=True)]
-        A = np.asarray(cl.force_state_matrix(*args))
-        C = [np.asarray(x) for x in hz.force_pencil(*args)]
+        A = np.asarray(fc.force_state_matrix(*args))
+        C = [np.asarray(x) for x in fc.force_pencil(*args)]
         np.testing.assert_array_equal(C[3], args[1])
         lam = np.linalg.eigvals(A)
         for z in rng.standard_normal(3) + 1j * rng.standard_normal(3):
@@ -355,8 +356,8 @@ def test_eps_rel_argument():
 def test_single_point_and_no_lapack():
     """Works on one point under plain jit, and the batched program calls no LAPACK."""
     args = [x[0] for x in random_cases(1, 1, SEED, damping=True)]
-    a, lam, c = jax.jit(hz.force_abscissa_class)(*args)
-    A = cl.force_state_matrix(*args)
+    a, lam, c = jax.jit(fc.force_abscissa_class)(*args)
+    A = fc.force_state_matrix(*args)
     a_e, l_e = cl.spectral_abscissa(A)
     assert int(c) == int(cl.stability_class(a_e, l_e))
     assert abs(float(a) - float(a_e)) <= 1e-9 * max(1.0, float(l_e))

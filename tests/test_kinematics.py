@@ -11,8 +11,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import kdm_sweep  # noqa: F401  (x64)
-from kdm_sweep import kinematics as kin
-
+from kdm_sweep.physics import kinematics as kin
 RNG_SEED = 20100301
 
 

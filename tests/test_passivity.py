@@ -23,13 +23,14 @@ import pytest
 import control
 
 import kdm_sweep  # noqa: F401  (x64)
-from kdm_sweep import passivity as pas
-
+from kdm_sweep.physics import passivity as pas
+from kdm_sweep.controllers import force as fc
+from kdm_sweep.controllers import joint_torque as jt
 SEED = 31337
 OMEGA = np.logspace(-3, 4, 256)
 
-force_passivity = jax.jit(pas.force_passivity)
-joint_torque_passivity = jax.jit(pas.joint_torque_passivity)
+force_passivity = jax.jit(fc.force_passivity)
+joint_torque_passivity = jax.jit(jt.joint_torque_passivity)
 
 COMPONENTS = ("fx", "fy", "fz", "mx", "my", "mz")
 
@@ -195,7 +196,7 @@ def test_nu_curve_and_index_against_numpy(label, q):
     B, Kp, Ki = scalar_gains(3, 0.6, 1.0, 50.0)
     S = sel(label)
     nu_ref = np_nu_curve(lambda s: np_Yw(s, J, M, B, Kp, Ki, S), OMEGA)
-    nu = np.asarray(pas.nu_curve(lambda s: pas.adm.force_admittance(s, J, M, B, Kp, Ki, S), jnp.asarray(OMEGA)))
+    nu = np.asarray(pas.nu_curve(lambda s: fc.force_admittance(s, J, M, B, Kp, Ki, S), jnp.asarray(OMEGA)))
     np.testing.assert_allclose(nu, nu_ref, rtol=1e-8, atol=1e-12)
     idx, w_at, ok = force_passivity(J, M, B, Kp, Ki, S, jnp.asarray(OMEGA))
     k = int(np.argmin(nu_ref))
@@ -434,8 +435,8 @@ def fast_results():
         stacks = [tuple(jnp.asarray(np.stack([c[k] for c in FAST_CASES[n]])) for k in range(1, 6))
                   for n in FAST_SIZES]
         om = jnp.asarray(OMEGA)
-        fast, ref = jax.jit(lambda st: ([_batched(pas.joint_torque_passivity_fast)(*x[:4], x[4], om) for x in st],
-                                        [_batched(pas.joint_torque_passivity)(*x[:4], x[4], om)[2] for x in st])
+        fast, ref = jax.jit(lambda st: ([_batched(jt.joint_torque_passivity_fast)(*x[:4], x[4], om) for x in st],
+                                        [_batched(jt.joint_torque_passivity)(*x[:4], x[4], om)[2] for x in st])
                             )(stacks)
         for n, (ok, ver), r in zip(FAST_SIZES, fast, ref):
             nu = np.array([np_nu_min(c[1], c[2], c[3], c[4], OMEGA) for c in FAST_CASES[n]])
@@ -508,10 +509,10 @@ def test_joint_torque_fast_verified_away_from_the_tolerance(n):
 def test_joint_torque_fast_has_no_lapack_call():
     n = 3
     x = jnp.zeros((4, n, n))
-    f = jax.vmap(pas.joint_torque_passivity_fast, in_axes=(0, 0, 0, 0, None))
+    f = jax.vmap(jt.joint_torque_passivity_fast, in_axes=(0, 0, 0, 0, None))
     text = jax.jit(f).lower(x, x, x, x, jnp.asarray(OMEGA)).as_text().lower()
     assert "lapack" not in text
-    g = jax.vmap(pas.joint_torque_passivity, in_axes=(0, 0, 0, 0, None))
+    g = jax.vmap(jt.joint_torque_passivity, in_axes=(0, 0, 0, 0, None))
     ref = jax.jit(g).lower(x, x, x, x, jnp.asarray(OMEGA)).as_text().lower()
     assert "lapack" in ref  # the reference does call LAPACK: the grep sees it
 
@@ -522,7 +523,7 @@ def test_modal_closed_forms_against_numpy():
     J (6 × n), S diagonal 0/1, SPD M and B, general (non-symmetric) Kp and Ki."""
     rng = np.random.default_rng(SEED + 200)
     k = 6
-    data, f = {}, jax.vmap(lambda *a: pas.modal_closed_forms(pas.force_modal_factors(*a)))
+    data, f = {}, jax.vmap(lambda *a: fc.modal_closed_forms(fc.force_modal_factors(*a)))
     for n in (1, 3, 4):  # n = 3: the paper's MC2E, n = 4: the fulcrum sweep
         J = rng.standard_normal((k, 6, n))
         M = np.stack([spd(rng, n) for _ in range(k)])
@@ -573,7 +574,7 @@ def test_closed_form_conditions_against_numpy():
         Ki = 2.0 * np.eye(n) if k % 4 < 2 else spd(rng, n)
         cases.append((M, B, Kp, Ki))
     eye = np.eye(3)
-    forms = jax.jit(jax.vmap(lambda *a: pas.modal_closed_forms(pas.force_modal_factors(jnp.eye(3), *a, jnp.eye(3)))))
+    forms = jax.jit(jax.vmap(lambda *a: fc.modal_closed_forms(fc.force_modal_factors(jnp.eye(3), *a, jnp.eye(3)))))
     poles, K0, Kinf = map(np.asarray, forms(*(jnp.asarray(np.stack(x)) for x in zip(*cases))))
     extra = [  # constructed closed forms: unstable pole, pole on jR, indefinite residue, Markov not symmetric
         (np.array([-1.0, 0.5 + 1j, 0.5 - 1j]), eye, eye, False),

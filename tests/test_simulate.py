@@ -23,9 +23,9 @@ from scipy.integrate import solve_ivp
 import jax.numpy as jnp
 
 import kdm_sweep  # noqa: F401  (x64)
-from kdm_sweep import closed_loop as cl
-from kdm_sweep import simulate as sm
-
+from kdm_sweep.physics import environment as cl
+from kdm_sweep.apps import simulate as sm
+from kdm_sweep.controllers import force as fc
 Q0 = np.array([0.2, -0.1, 0.08])
 L = 0.35
 KP, KI, BB = 0.6 * np.eye(3), np.eye(3), 50.0 * np.eye(3)
@@ -158,7 +158,7 @@ def test_input_matrix_derivation():
     M = M0()
     for S, c in ((S_A, L), (S_B, L), (S_B, 0.0)):
         rhs, _, J, _ = numpy_loop(S, c, 1000.0, M)
-        A = np.asarray(cl.force_state_matrix(
+        A = np.asarray(fc.force_state_matrix(
             jnp.asarray(J), jnp.asarray(M), jnp.asarray(BB), jnp.asarray(KP), jnp.asarray(KI),
             jnp.asarray(S), jnp.asarray(-c * axis(Q0)), cl.environment_matrix(1000.0, 0.0),
             cl.environment_matrix(0.0, 0.0)))

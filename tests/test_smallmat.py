@@ -19,8 +19,7 @@ import numpy as np
 import pytest
 
 import kdm_sweep  # noqa: F401  (x64)
-from kdm_sweep import smallmat as sm
-
+from kdm_sweep.numerics import smallmat as sm
 SEED = 20240
 EPS = np.finfo(np.float64).eps
 SIZES = range(1, 7)

@@ -22,9 +22,11 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from kdm_sweep import passivity, spectral
-from kdm_sweep.config import all_selections, selection_matrix
+from kdm_sweep.physics import passivity
+from kdm_sweep.numerics import spectral
+from kdm_sweep.io.config import all_selections, selection_matrix
 from kdm_sweep.robots import MC2E, DHRow, OneDof, Serial
+from kdm_sweep.controllers import force as fc
 
 K = 4096  # points per family (one compiled shape per n)
 K_SLOW = 4 * K
@@ -632,7 +634,7 @@ OMEGA = jnp.logspace(-2, 3, 128)
 def _nu_pair():
     def f(fn):
         return jax.jit(jax.vmap(lambda J, M, B, Kp, Ki, S: fn(J, M, B, Kp, Ki, S, OMEGA)))
-    return f(passivity.force_nu), f(passivity.force_nu_reference)
+    return f(fc.force_nu), f(fc.force_nu_reference)
 
 
 _FAST, _REF = _nu_pair()

@@ -7,7 +7,7 @@ import pytest
 import xarray as xr
 
 import kdm_sweep
-from kdm_sweep.store import FILL_FLOAT, ResultFileError, open_result, read_variable, write_result
+from kdm_sweep.io.store import FILL_FLOAT, ResultFileError, open_result, read_variable, write_result
 
 from helpers import small_paper
 

@@ -1,11 +1,15 @@
 """The sweep engine on the shipped sweeps: the paper's findings (§VII-B, Fig. 1)."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
 import kdm_sweep
-from kdm_sweep.closed_loop import MARGINAL, STABLE, UNDEFINED, UNSTABLE
-from kdm_sweep.config import IDENTITY_LABEL
+from kdm_sweep import controllers
+from kdm_sweep.engine.plan import Plan, estimate_result_bytes
+from kdm_sweep.physics.environment import MARGINAL, STABLE, UNDEFINED, UNSTABLE
+from kdm_sweep.io.config import IDENTITY_LABEL
 
 from helpers import ONE_DOF, PAPER, shrink, small_paper
 
@@ -129,10 +133,18 @@ def test_assumption1_threshold_near_the_tip_singularity(d4, defined):
     assert np.all(np.isfinite(res.variables["spectral_abscissa"].data[~res.variables["spectral_abscissa"].mask]))
 
 
-_KINDS = [("force", ""),  # the other kinds: ~12 s each, full suite only
-          *(pytest.param(k, e, marks=pytest.mark.slow) for k, e in
-            [("joint_torque", ""), ("velocity", ""), ("damping_force", "damper = [30.0, 30.0, 30.0, 3.0, 3.0, 3.0]"),
-             ("damping_velocity", "a = 0.05")])]
+def _kinds():
+    """Every registered kind: the force controller in CI, the others (~12 s each) in the full suite."""
+    for name in controllers.REGISTRY:
+        yield name if name == "force" else pytest.param(name, marks=pytest.mark.slow)
+
+
+def _plan_for(kind):
+    text = shrink(PAPER, theta1="[0.1, 0.2]", theta2="[0.3]", contact="[0.0, 0.35]",
+                  omega='{ start = 1e-2, stop = 1e2, num = 4, spacing = "log" }')
+    cfg = kdm_sweep.parse_sweep(text.replace('kind = "force"', f'kind = "{kind}"'))
+    cls = controllers.lookup(kind)
+    return Plan(dataclasses.replace(cfg, controller=cls.example(cfg.n)))
 
 
 def _lowered_lapack_calls(plan, stage):
@@ -141,46 +153,53 @@ def _lowered_lapack_calls(plan, stage):
 
     import jax
 
-    kin = [np.asarray(x) for x in jax.jit(jax.vmap(plan.kernel("kinematics")))(plan.Q[:2])]
-    if stage == "kinematics":
-        args = [plan.Q[:2]]
-    else:
-        args = [jax.tree_util.tree_map(lambda a: np.asarray(a)[np.arange(2) % len(a)], g)
-                for g in plan.groups(stage, kin)]
-    text = jax.jit(jax.vmap(plan.kernel(stage))).lower(*args).as_text()
+    kin_stage = plan.stage("kinematics")
+    kin = [np.asarray(x) for x in jax.jit(jax.vmap(kin_stage.kernel))(plan.Q[:2])]
+    args = [jax.tree_util.tree_map(lambda a: np.asarray(a)[np.arange(2) % len(a)], g)
+            for g in plan.groups(stage, kin)]
+    text = jax.jit(jax.vmap(stage.kernel)).lower(*args).as_text()
     return sorted(set(re.findall(r"lapack_\w+", text)))
 
 
-@pytest.mark.parametrize("kind,extra", _KINDS)
-def test_stages_declared_lapack_free_have_no_lapack_call(kind, extra):
-    """``Plan.lapack_free`` decides which stages are sharded over several host devices
-    (batched LAPACK on several devices at once can deadlock, docs/notes.md): check it
-    against the compiled program. The force controller, the tool's main case, must be
-    LAPACK-free in every stage."""
-    text = shrink(PAPER, theta1="[0.1, 0.2]", theta2="[0.3]", contact="[0.0, 0.35]",
-                  omega='{ start = 1e-2, stop = 1e2, num = 4, spacing = "log" }')
-    text = text.replace('kind = "force"', f'kind = "{kind}"' + (f"\n{extra}" if extra else ""))
-    plan = kdm_sweep.sweep.Plan.from_text(text)
+@pytest.mark.parametrize("kind", list(_kinds()))
+def test_stages_declared_lapack_free_have_no_lapack_call(kind):
+    """A stage's ``lapack_free`` declaration (the controller's :meth:`lapack_free` for its
+    own stages) decides whether it is sharded over several host devices (batched LAPACK
+    on several devices at once can deadlock, docs/notes.md): check it against the
+    compiled program. The force controller, the tool's main case, must be LAPACK-free
+    in every stage."""
+    plan = _plan_for(kind)
     for stage in plan.stages:
         calls = _lowered_lapack_calls(plan, stage)
-        if plan.lapack_free(stage):
-            assert calls == [], (kind, stage, calls)
+        if stage.lapack_free:
+            assert calls == [], (kind, stage.name, calls)
         else:
-            assert calls, (kind, stage)  # the declaration is not needlessly conservative
+            assert calls, (kind, stage.name)  # the declaration is not needlessly conservative
     if kind == "force":
-        assert all(plan.lapack_free(s) for s in plan.stages)
+        assert all(s.lapack_free for s in plan.stages)
 
 
 def test_keep_selects_exactly_the_points_where_assumption1_holds():
     """Passivity and closed-loop points where Assumption 1 fails are stored masked and not
     computed (``Plan.keep``): the flat-index mask must be ``defined[config, selection]``."""
-    plan = kdm_sweep.sweep.Plan.from_text(small_paper())
+    plan = Plan.from_text(small_paper())
     rng = np.random.default_rng(7)
     defined = rng.random((len(plan.Q), len(plan.S))) < 0.6
-    assert plan.keep("conditions", defined) is None and plan.keep("passivity", None) is None
-    for stage in ("passivity", "closed_loop"):
+    assert plan.keep(plan.stage("conditions"), defined) is None
+    assert plan.keep(plan.stage("passivity"), None) is None
+    for name in ("passivity", "closed_loop"):
+        stage = plan.stage(name)
         sizes = plan.sizes(stage)
         idx = np.arange(int(np.prod(sizes)))
         got = plan.keep(stage, defined)(idx)
         multi = np.unravel_index(idx, sizes)
         assert np.array_equal(got, np.array([defined[c, s] for c, s in zip(multi[0], multi[2])]))
+
+
+def test_size_estimate_is_the_declared_variables():
+    """``estimate_result_bytes`` is read off the stages' declarations: it equals the bytes
+    of the variables a run stores."""
+    text = small_paper(theta1="[-0.3, 0.2, 0.5]", theta2="[0.1, -0.4]", contact="[0.0, 0.2, 0.35]")
+    cfg = kdm_sweep.parse_sweep(text)
+    res = kdm_sweep.run_sweep(cfg, progress=False)
+    assert estimate_result_bytes(cfg) == sum(v.data.nbytes for v in res.variables.values())

@@ -6,10 +6,9 @@ import pytest
 
 import jax.numpy as jnp
 
-from kdm_sweep import passivity as pas
-from kdm_sweep import validate as val
-
-
+from kdm_sweep.physics import passivity as pas
+from kdm_sweep.apps import validate as val
+from kdm_sweep.controllers import damping_velocity as dvc
 @pytest.mark.parametrize("prop", ["prop2", pytest.param("prop3", marks=pytest.mark.slow),  # prop3: ~55 s; CI runs
                                   "prop4", "prop5"])                                    # the test below
 def test_validators_pass_at_reduced_size(prop):
@@ -53,6 +52,6 @@ def test_prop5_practical_choice_needs_an_inertia_bound_closed_form(side):
     assert all(conds[k] for k in ("48", "a", "b", "c", "d", "e"))  # the paper says passive
     assert conds["d_corrected"] is (side > 0)
     om = jnp.logspace(-4, 5, 400)
-    ok = bool(pas.damping_velocity_passivity(jnp.asarray(J), jnp.asarray(M), jnp.asarray(B), jnp.asarray(Kp),
+    ok = bool(dvc.damping_velocity_passivity(jnp.asarray(J), jnp.asarray(M), jnp.asarray(B), jnp.asarray(Kp),
                                              jnp.asarray(Ki), jnp.asarray(W), om)[2])
     assert ok is (side > 0)

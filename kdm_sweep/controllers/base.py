@@ -1,0 +1,131 @@
+"""The controller interface: one kind of force controller of a KDM (paper §III–VI, SPEC §3).
+
+A kind is a frozen dataclass (its parameters, registered as a JAX pytree: numeric
+fields are leaves, the rest static) subclassing :class:`Controller`. It provides, per
+grid point (:class:`Point`):
+
+- :meth:`~Controller.admittance`: ``Y(s)``, the output admittance the sweep tests
+  (``v = Y(s)(-w_e)``); its Hermitian part is what the atlas's frequency page plots;
+- :meth:`~Controller.closed_forms`: Property 1's closed forms, i.e. the finite poles
+  other than ``s = 0``, the residue at ``s = 0`` and the first Markov parameter
+  ``lim s Y(s)`` (SPEC §4);
+- :meth:`~Controller.passivity`: ``(index, ω at the min, passive, verified)`` with its
+  certified fast path where it has one, and :meth:`~Controller.passivity_reference`,
+  the ``eigvalsh`` route the engine recomputes unverified points with;
+- :meth:`~Controller.state_matrix` and :meth:`~Controller.closed_loop` with the
+  environment of SPEC §5 (docs/derivations.md);
+- :meth:`~Controller.lapack_free`: which stages compile without LAPACK calls (the
+  engine shards those over several host devices; tests check it against the HLO);
+- its sweep-file keys (:meth:`~Controller.from_table`) and an :meth:`~Controller.example`
+  parameter set for the generic tests.
+
+:mod:`kdm_sweep.controllers` maps the sweep file's ``controller.kind`` to the class.
+"""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+from typing import ClassVar, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from ..physics import environment as env
+from ..physics import passivity as pas
+
+__all__ = ["Controller", "Point", "STAGES"]
+
+STAGES = ("passivity", "closed_loop")  # the stages whose kernels a controller supplies
+
+
+class Point(NamedTuple):
+    """One grid point: ``J`` (6 x n) at the expression point in the sweep's frame, the
+    inertia ``M``, the gains ``Kp``, ``Ki``, ``B`` (n x n) and the selection ``S`` (6 x 6)."""
+
+    J: jax.Array
+    M: jax.Array
+    Kp: jax.Array
+    Ki: jax.Array
+    B: jax.Array
+    S: jax.Array
+
+
+class Controller(abc.ABC):
+    """Base class of the controller kinds (see the module docstring).
+
+    Class attributes: ``name`` (``controller.kind``), ``equation`` (the paper's equation
+    of its admittance), ``keys`` (its own ``[controller]`` keys), ``selects`` (False:
+    the kind measures ``Jᵀ w_e`` and has only the identity selection).
+    """
+
+    name: ClassVar[str]
+    equation: ClassVar[str] = ""
+    keys: ClassVar[tuple[str, ...]] = ()
+    selects: ClassVar[bool] = True
+    tol: ClassVar[float] = pas.DEFAULT_TOL
+
+    def __init_subclass__(cls, **kw):
+        super().__init_subclass__(**kw)
+        if "__dataclass_fields__" not in cls.__dict__:
+            dataclasses.dataclass(frozen=True)(cls)
+        fields = dataclasses.fields(cls)
+        jax.tree_util.register_dataclass(
+            cls, data_fields=[f.name for f in fields if not f.metadata.get("static", False)],
+            meta_fields=[f.name for f in fields if f.metadata.get("static", False)])
+
+    # ---- sweep files ------------------------------------------------------
+    @classmethod
+    def from_table(cls, table: dict, n: int) -> "Controller":
+        """The controller from its ``[controller]`` table (``kind`` already checked; the
+        keys are checked against ``keys``). ``ConfigError`` with the key path."""
+        return cls()
+
+    @classmethod
+    def example(cls, n: int) -> "Controller":
+        """A non-default parameter set, for the generic tests over the registry."""
+        return cls()
+
+    def describe(self) -> dict:
+        """Parameters as root attributes of the result file (name -> str/float)."""
+        out = {}
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            out[f.name] = v if isinstance(v, (str, int, float)) else str(v)
+        return out
+
+    # ---- the admittance and Property 1 --------------------------------------
+    @abc.abstractmethod
+    def admittance(self, s, p: Point):
+        """``Y(s)``: the output admittance the sweep tests, at complex ``s``."""
+
+    @abc.abstractmethod
+    def closed_forms(self, p: Point):
+        """``(poles, K0, lim s Y)``: the finite poles other than ``s = 0``, the residue at
+        the PI pole ``s = 0`` and the first Markov parameter (SPEC §4)."""
+
+    def passivity_reference(self, p: Point, omega):
+        """``(passivity_index, passivity_omega, passive)`` by ``eigvalsh`` of ``H(ω)``."""
+        return pas.reference_verdict(lambda s: self.admittance(s, p), self.closed_forms(p), omega, self.tol)
+
+    def passivity(self, p: Point, omega):
+        """``(passivity_index, passivity_omega, passive, verified)``: the sweep's kernel.
+        Where ``verified`` is False the engine uses :meth:`passivity_reference`. Default:
+        the reference itself, always verified."""
+        return (*self.passivity_reference(p, omega), jnp.asarray(True))
+
+    # ---- the closed loop with the environment (SPEC §5) ----------------------
+    @abc.abstractmethod
+    def state_matrix(self, p: Point, r, K_e, D_e):
+        """The closed-loop state matrix with the spring/damper at ``r`` from the
+        expression point (docs/derivations.md)."""
+
+    def closed_loop(self, p: Point, r, K_e, D_e):
+        """``(spectral_abscissa, stability_class)``. Default: ``eig`` of :meth:`state_matrix`."""
+        alpha, lam = env.spectral_abscissa(self.state_matrix(p, r, K_e, D_e))
+        return alpha, env.stability_class(alpha, lam)
+
+    def lapack_free(self, stage: str, n: int) -> bool:
+        """Whether the compiled kernel of ``stage`` (``passivity``, ``closed_loop``) has
+        no LAPACK call for ``n`` joints. Default: neither."""
+        return False

@@ -1,0 +1,128 @@
+"""``damping_velocity``: damping control with an inner velocity loop (paper (45)–(52)).
+
+Outer loop (46): ``ṽ_d = 𝒟₋₁(-w_e)``; inner velocity loop (15): ``ε_q̇ = J̃⁻¹(ṽ_d - J̃ q̇)
+= -W w_e - q̇`` with ``W = J̃⁻¹ 𝒟₋₁`` (n x 6). (48): ``𝒟₋₁ = J̃ A Jᵀ`` gives ``W = A Jᵀ``;
+(50) the practical ``A = a Kp⁻¹``. The naive reduced choice ``𝒟₋₁ = a R`` gives
+``W = a J̃⁻¹ R = a (SJ)⁺`` (``inverse_damping = "selection"``). Admittance (47)::
+
+    Y_D⁻¹(s) = J Y_q̇ [Jᵀ + C J̃⁻¹ 𝒟₋₁] = J (Ms² + (B+Kp)s + Ki)⁻¹ [s Jᵀ + (Kp s + Ki) W]
+
+Poles ``det(Ms² + (B+Kp)s + Ki) = 0``, none at 0, Markov parameter ``J M⁻¹ (Jᵀ + Kp W)``.
+
+Closed loop, ``τ_c = Kp ε_q̇ + Ki z``, ``ż = ε_q̇``, ``G_x = W Tᵀ K_e J_c``,
+``G_x^D = W Tᵀ D_e J_c``, ``x = [Δq; q̇; z]``::
+
+    A = [[ 0,                   I,                               0      ],
+         [ -M⁻¹(Kp G_x + G_a),  -M⁻¹(B + Kp + Kp G_x^D + G_a^D), M⁻¹ Ki ],
+         [ -G_x,                -(I + G_x^D),                     0      ]]
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import jax.numpy as jnp
+import numpy as np
+
+from ..io import keys as K
+from ..physics import environment as env
+from ..physics import passivity as pas
+from ..physics.admittance import pi_compensator
+from .base import Controller, Point
+from .velocity import velocity_poles
+
+__all__ = ["DampingVelocity", "damping_velocity_admittance", "damping_velocity_markov", "inverse_damping_eq48",
+           "damping_velocity_state_matrix",
+           "damping_velocity_closed_forms", "damping_velocity_passivity"]
+
+
+def damping_velocity_admittance(s, J, M, B, Kp, Ki, W):
+    """``Y(s) = J Y_q̇ [J^T + C J̃^-1 𝒟_-1]`` (47), with ``W = J̃^-1 𝒟_-1`` (n x 6) given;
+    (48) is ``W = A J^T``."""
+    return J @ jnp.linalg.solve(s * M + B + Kp + Ki / s, J.T + pi_compensator(s, Kp, Ki) @ W)
+
+
+def damping_velocity_markov(J, M, Kp, W):
+    """``lim s Y(s) = J M^-1 (J^T + Kp W)`` for (47)."""
+    return J @ jnp.linalg.solve(M, J.T + Kp @ W)
+
+
+def damping_velocity_closed_forms(J, M, B, Kp, Ki, W):
+    """``(poles, K0 = 0, lim s Y)`` of (47)."""
+    return velocity_poles(M, B, Kp, Ki), jnp.zeros((6, 6)), damping_velocity_markov(J, M, Kp, W)
+
+
+def damping_velocity_passivity(J, M, B, Kp, Ki, W, omega, tol=pas.DEFAULT_TOL):
+    """``(index, ω, passive)`` of (47) for a given ``W = J̃⁻¹ 𝒟₋₁``."""
+    return pas.reference_verdict(lambda s: damping_velocity_admittance(s, J, M, B, Kp, Ki, W),
+                                 damping_velocity_closed_forms(J, M, B, Kp, Ki, W), omega, tol)
+
+
+def inverse_damping_eq48(J, A):
+    """``W = J̃^-1 𝒟_-1`` with ``𝒟_-1 = J̃ A J^T`` (48): ``W = A J^T``."""
+    return A @ J.T
+
+
+def damping_velocity_state_matrix(J, M, B, Kp, Ki, W, r, K_e, D_e):
+    """Damping control with an inner velocity loop (46), (47); ``x = [Δq; q̇; z]`` (module docstring)."""
+    n = J.shape[1]
+    T, Jc, Ga, GaD = env.contact_terms(J, r, K_e, D_e)
+    Gx, GxD = W @ T.T @ K_e @ Jc, W @ T.T @ D_e @ Jc
+    Minv = jnp.linalg.inv(M)
+    Z, I = jnp.zeros((n, n)), jnp.eye(n)
+    return jnp.block([
+        [Z, I, Z],
+        [-Minv @ (Kp @ Gx + Ga), -Minv @ (B + Kp + Kp @ GxD + GaD), Minv @ Ki],
+        [-Gx, -(I + GxD), Z],
+    ])
+
+
+class DampingVelocity(Controller):
+    """Damping control with an inner velocity loop (47).
+
+    ``inverse_damping``: ``"eq48"`` (𝒟₋₁ = J̃ A Jᵀ with ``A`` an explicit n x n matrix,
+    or (50) ``A = a Kp⁻¹``) or ``"selection"`` (the naive 𝒟₋₁ = a R).
+    """
+
+    inverse_damping: str = dataclasses.field(default="eq48", metadata={"static": True})
+    a: float = 0.01
+    A: tuple[tuple[float, ...], ...] | None = None
+
+    name = "damping_velocity"
+    equation = "(47)"
+    keys = ("inverse_damping", "a", "A")
+
+    @classmethod
+    def from_table(cls, table, n):
+        inv = K.string(table.get("inverse_damping", "eq48"), "controller.inverse_damping", ("eq48", "selection"))
+        a = K.number(table.get("a", 0.01), "controller.a", positive=True)
+        A = None
+        if "A" in table:
+            if inv != "eq48":
+                raise K.ConfigError("controller.A", "goes with inverse_damping = \"eq48\"")
+            A = K.matrix(table["A"], "controller.A", n)
+            if abs(np.linalg.det(A)) <= 1e-12 * max(1.0, np.abs(A).max()) ** n:
+                raise K.ConfigError("controller.A", "must have rank n (48)")
+            A = tuple(tuple(float(x) for x in row) for row in A)
+        return cls(inverse_damping=inv, a=a, A=A)
+
+    @classmethod
+    def example(cls, n):
+        return cls(a=0.05)
+
+    def inverse_damping_matrix(self, p: Point):
+        """``W = J̃⁻¹ 𝒟₋₁`` (n x 6): ``A Jᵀ`` (48), (50), or ``a (SJ)⁺`` (the naive choice)."""
+        if self.inverse_damping == "selection":  # 𝒟_-1 = a R: W = a J̃^-1 R = a pinv(S J)
+            return self.a * jnp.linalg.pinv(p.S @ p.J)
+        A = jnp.asarray(self.A) if self.A is not None else self.a * jnp.linalg.inv(p.Kp)  # (48), (50)
+        return inverse_damping_eq48(p.J, A)
+
+    def admittance(self, s, p: Point):
+        return damping_velocity_admittance(s, p.J, p.M, p.B, p.Kp, p.Ki, self.inverse_damping_matrix(p))
+
+    def closed_forms(self, p: Point):
+        return damping_velocity_closed_forms(p.J, p.M, p.B, p.Kp, p.Ki, self.inverse_damping_matrix(p))
+
+    def state_matrix(self, p: Point, r, K_e, D_e):
+        return damping_velocity_state_matrix(p.J, p.M, p.B, p.Kp, p.Ki, self.inverse_damping_matrix(p),
+                                             r, K_e, D_e)

@@ -1,0 +1,78 @@
+"""``velocity``: velocity control of the selected twist components (paper (13)–(18)).
+
+Admittance (16), (18)::
+
+    Y_v(s) = J [I + Y_r C]^-1 Y_r J^T = J (M s + B + Kp + Ki/s)^-1 J^T
+
+Closed forms: poles ``det(Ms² + (B + Kp)s + Ki) = 0``, no pole at ``s = 0``, Markov
+parameter ``J M^-1 J^T``. Prop. 1: always passive.
+
+Closed loop: ``ε_q̇ = J̃^-1 (0 - J̃ q̇) = -q̇`` (15), the selection cancels under
+Assumption 1; the PI integral of ``ε_q̇`` is ``-Δq``, ``x = [Δq; q̇]``::
+
+    A = [[ 0,               I                   ],
+         [ -M^-1(Ki + G_a), -M^-1(B + Kp + G_a^D)]]
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from ..physics import environment as env
+from ..physics import passivity as pas
+from ..physics.admittance import quadratic_poles
+from .base import Controller, Point
+
+__all__ = ["Velocity", "velocity_admittance", "velocity_poles", "velocity_markov", "velocity_state_matrix",
+           "velocity_closed_forms", "velocity_passivity"]
+
+
+def velocity_admittance(s, J, M, B, Kp, Ki):
+    """``Y_v(s) = J [I + Y_r C]^-1 Y_r J^T = J (M s + B + Kp + Ki/s)^-1 J^T`` (16), (18)."""
+    return J @ jnp.linalg.solve(s * M + B + Kp + Ki / s, J.T)
+
+
+def velocity_poles(M, B, Kp, Ki):
+    """Poles of (16), (18) and (47): ``det(M s^2 + (B + Kp) s + Ki) = 0``; none at s = 0."""
+    return quadratic_poles(M, B + Kp, Ki)
+
+
+def velocity_markov(J, M):
+    """``lim s Y_v(s) = J M^-1 J^T``."""
+    return J @ jnp.linalg.solve(M, J.T)
+
+
+def velocity_state_matrix(J, M, B, Kp, Ki, r, K_e, D_e):
+    """Velocity control with ``ṽ_d = 0`` on the environment; ``x = [Δq; q̇]`` (module docstring)."""
+    n = J.shape[1]
+    _, _, Ga, GaD = env.contact_terms(J, r, K_e, D_e)
+    Minv = jnp.linalg.inv(M)
+    return jnp.block([[jnp.zeros((n, n)), jnp.eye(n)],
+                      [-Minv @ (Ki + Ga), -Minv @ (B + Kp + GaD)]])
+
+
+def velocity_closed_forms(J, M, B, Kp, Ki):
+    """``(poles, K0 = 0, lim s Y_v)``: no pole at ``s = 0``."""
+    return velocity_poles(M, B, Kp, Ki), jnp.zeros((6, 6)), velocity_markov(J, M)
+
+
+def velocity_passivity(J, M, B, Kp, Ki, omega, tol=pas.DEFAULT_TOL):
+    """``(index, ω, passive)`` of ``Y_v`` (16) (Prop. 1: always passive)."""
+    return pas.reference_verdict(lambda s: velocity_admittance(s, J, M, B, Kp, Ki),
+                                 velocity_closed_forms(J, M, B, Kp, Ki), omega, tol)
+
+
+class Velocity(Controller):
+    """Velocity control (13)–(18), admittance (16)."""
+
+    name = "velocity"
+    equation = "(16)"
+
+    def admittance(self, s, p: Point):
+        return velocity_admittance(s, p.J, p.M, p.B, p.Kp, p.Ki)
+
+    def closed_forms(self, p: Point):
+        return velocity_closed_forms(p.J, p.M, p.B, p.Kp, p.Ki)
+
+    def state_matrix(self, p: Point, r, K_e, D_e):
+        return velocity_state_matrix(p.J, p.M, p.B, p.Kp, p.Ki, r, K_e, D_e)

@@ -1,0 +1,238 @@
+"""A sweep's plan: its grids, its stages (:mod:`.stages`) and how they are chunked.
+
+``vmap`` and ``jit`` are applied once per stage (:class:`~.batching.GridKernel`), over
+fixed-size chunks of the flattened grid (the last chunk padded), so peak memory
+follows the chunk size and each kernel compiles once. Chunks are the unit of
+checkpointing (:mod:`.checkpoint`) and of distribution (:mod:`.distributed`). The
+result (:func:`build_result`) and the size estimate (:func:`estimate_result_bytes`)
+are both read off the stages' variable declarations.
+"""
+
+from __future__ import annotations
+
+import functools
+import hashlib
+import math
+
+import jax
+import numpy as np
+
+from ..io.config import SweepConfig, parse_sweep, selection_matrix
+from ..io.result import Result, Variable
+from ..physics import environment as env
+from . import stages as st
+from .batching import GridKernel, chunk_bounds, eval_grid
+
+__all__ = ["Plan", "StageInputs", "build_result", "estimate_result_bytes", "DEFAULT_OMEGA", "LANES_PER_DEVICE"]
+
+DEFAULT_OMEGA = np.logspace(-3, 4, 256)
+# (point, ω) lanes per device in one call of the passivity kernel (measured best on
+# XLA:CPU for W1 with 2 devices: 32k; 2x larger calls were ~1.9x slower: cache).
+LANES_PER_DEVICE = 32768
+
+
+def _grid(arrays):
+    mesh = np.meshgrid(*arrays, indexing="ij")
+    return np.stack([m.ravel() for m in mesh], axis=-1)
+
+
+class StageInputs:
+    """What a stage's chunks read from earlier stages: the kinematics outputs and
+    Assumption 1 over (configuration, selection) (None before the conditions stage)."""
+
+    def __init__(self, kin, defined=None):
+        self.kin = st.Kinematics(*kin)
+        self.defined = defined
+
+
+class Plan:
+    """The grids and stages of one sweep.
+
+    ``align``: chunk lengths are multiples of it (default: the local device count). A
+    chunk's bounds must not depend on the process that computes it, so the Dask workers
+    get the client's value (:mod:`.distributed`); calls inside a chunk are padded to a
+    multiple of the computing process's own device count.
+    """
+
+    def __init__(self, cfg: SweepConfig, align: int | None = None):
+        self.cfg = cfg
+        self.align = int(align or jax.local_device_count())
+        self.sha256 = hashlib.sha256(cfg.text.encode()).hexdigest()
+        self.S = np.stack([selection_matrix(s) for s in cfg.selections])
+        self.omega = cfg.omega if cfg.omega is not None else DEFAULT_OMEGA
+        self.contacts = cfg.contact if cfg.contact is not None else np.zeros(1)
+        self.K = np.asarray(cfg.stiffness) if cfg.stiffness is not None else np.ones(1)
+        self.stages = [st.kinematics(cfg, self.contacts), st.conditions(), st.prop2(self.omega)]
+        if cfg.has_passivity:
+            self.stages.append(st.passivity(cfg, self.omega))
+        if cfg.has_closed_loop:
+            self.stages.append(st.closed_loop(cfg))
+        self._by_name = {s.name: s for s in self.stages}
+        self._jit: dict[str, GridKernel] = {}
+        self._placed: dict[str, tuple] = {}  # stage -> (key, device groups, inputs kept alive)
+
+    @functools.cached_property
+    def Q(self) -> np.ndarray:
+        """The configuration grid (points x n)."""
+        return _grid([v for _, v in self.cfg.joint_axes])
+
+    @functools.cached_property
+    def G(self) -> np.ndarray:
+        """The gain grid (points x 3: kp, ki, b)."""
+        return _grid([v for _, v in self.cfg.gains])
+
+    @classmethod
+    def from_text(cls, text: str, align: int | None = None) -> "Plan":
+        return cls(parse_sweep(text), align)
+
+    def stage(self, name: str) -> st.Stage:
+        return self._by_name[name]
+
+    # grids ----------------------------------------------------------------
+    def _group(self, axis: str, kin):
+        return {"q": lambda: self.Q, "config": lambda: kin, "gains": lambda: self.G, "selection": lambda: self.S,
+                "contact": lambda: np.arange(len(self.contacts)), "stiffness": lambda: self.K}[axis]()
+
+    def groups(self, stage: st.Stage, kin=None):
+        """Host arrays of the axis groups of a stage (``kin``: the kinematics outputs)."""
+        kin = st.Kinematics(*kin) if kin is not None else None
+        return [self._group(a, kin) for a in stage.axes]
+
+    def sizes(self, stage: st.Stage) -> tuple[int, ...]:
+        return tuple(math.prod(self.shape(a)) for a in stage.axes)
+
+    def dims(self, axis: str) -> tuple[str, ...]:
+        """The coordinate dimensions of an axis group."""
+        return tuple(j for j, _ in self.cfg.joint_axes) if axis in ("q", "config") else st.GROUP_DIMS[axis]
+
+    def shape(self, axis: str) -> tuple[int, ...]:
+        if axis in ("q", "config"):
+            return tuple(len(v) for _, v in self.cfg.joint_axes)
+        if axis == "gains":
+            return tuple(len(v) for _, v in self.cfg.gains)
+        return (len({"selection": self.S, "contact": self.contacts, "stiffness": self.K}[axis]),)
+
+    # chunks and calls -------------------------------------------------------
+    def jitted(self, stage: st.Stage) -> GridKernel:
+        """The stage's :class:`GridKernel` (compiled once; sharded if LAPACK-free)."""
+        if stage.name not in self._jit:
+            self._jit[stage.name] = GridKernel(stage.kernel, self.sizes(stage), stage.fallback,
+                                               shard=stage.lapack_free)
+        return self._jit[stage.name]
+
+    def bounds(self, stage: st.Stage):
+        """Chunks of a stage: ``run.chunk_size`` points, times the stage's chunk factor if it
+        is LAPACK-free (no LAPACK hang to guard against, little memory per point)."""
+        return chunk_bounds(math.prod(self.sizes(stage)), self.cfg.chunk_size * stage.chunk_factor, self.align)
+
+    def total_points(self) -> int:
+        return sum(math.prod(self.sizes(s)) for s in self.stages)
+
+    def batch(self, stage: st.Stage) -> int | None:
+        """Points per jitted call. A kernel over every ω of a point runs while loops to the
+        slowest lane of the call: calls of about ``LANES_PER_DEVICE`` (point, ω) lanes per
+        device keep them in cache and short."""
+        if stage.lanes is None:
+            return None
+        ndev = jax.local_device_count()
+        chunk, _ = self.bounds(stage)
+        per_dev = max(1, LANES_PER_DEVICE // max(1, stage.lanes))
+        b = min(chunk, ndev * per_dev, self.cfg.chunk_size)
+        return max(ndev, b // ndev * ndev)  # the sharded point axis: a multiple of the devices
+
+    def keep(self, stage: st.Stage, defined):
+        """Flat indices -> bool: the points of a ``defined_only`` stage where Assumption 1
+        holds (``defined``: (configuration, selection)); elsewhere they are undefined and
+        stored masked, so they are not computed."""
+        if defined is None or not stage.defined_only:
+            return None
+        sizes = self.sizes(stage)
+        ic, isel = stage.axes.index("config"), stage.axes.index("selection")
+        defined = np.asarray(defined, bool).reshape(sizes[ic], sizes[isel])
+
+        def keep(idx):
+            multi = np.unravel_index(idx, sizes)
+            return defined[multi[ic], multi[isel]]
+        return keep
+
+    def run_chunk(self, stage, k: int, inputs: StageInputs | None = None):
+        """The outputs of chunk ``k`` of a stage (a list of numpy arrays)."""
+        stage = self.stage(stage) if isinstance(stage, str) else stage
+        chunk, bounds = self.bounds(stage)
+        start, stop = bounds[k]
+        kin, defined = (inputs.kin, inputs.defined) if inputs is not None else (None, None)
+        gk = self.jitted(stage)
+        key = (stage.name, id(inputs))
+        if self._placed.get(stage.name, (None,))[0] != key:  # groups to the device once per stage
+            self._placed[stage.name] = (key, gk.put(self.groups(stage, kin)), inputs)
+        ndev = jax.local_device_count()
+        batch = -(-(self.batch(stage) or chunk) // ndev) * ndev
+        return eval_grid(gk, self._placed[stage.name][1], start, stop, batch, self.keep(stage, defined))
+
+    # the result -------------------------------------------------------------
+    def variable_shape(self, stage: st.Stage) -> tuple[int, ...]:
+        return tuple(s for a in stage.axes for s in self.shape(a))
+
+    def variable_dims(self, stage: st.Stage) -> tuple[str, ...]:
+        return tuple(d for a in stage.axes for d in self.dims(a))
+
+
+def _undefined(plan: Plan, stage: st.Stage, defined) -> np.ndarray:
+    """True where Assumption 1 fails, over the stage's full shape."""
+    sizes = plan.sizes(stage)
+    ic, isel = stage.axes.index("config"), stage.axes.index("selection")
+    shape = [1] * len(sizes)
+    shape[ic], shape[isel] = sizes[ic], sizes[isel]
+    und = (~np.asarray(defined, bool)).reshape(sizes[ic], sizes[isel])
+    if ic > isel:
+        und = und.T
+    return np.broadcast_to(und.reshape(shape), sizes).reshape(plan.variable_shape(stage))
+
+
+def build_result(plan: Plan, out: dict, timings: dict) -> Result:
+    """The :class:`Result` from each stage's outputs (``out[stage name]``) and its
+    variable declarations."""
+    cfg, robot = plan.cfg, plan.cfg.robot
+    defined = out["conditions"][0]
+    variables = {}
+    for stage in plan.stages:
+        dims, shape = plan.variable_dims(stage), plan.variable_shape(stage)
+        undefined = _undefined(plan, stage, defined) if stage.defined_only else None
+        for spec in stage.variables:
+            data = np.asarray(out[stage.name][spec.output]).reshape(shape).astype(spec.dtype)
+            mask = None
+            if undefined is not None and spec.masked:
+                mask = undefined
+            if undefined is not None and spec.undefined_code is not None:
+                data = np.where(undefined, spec.undefined_code, data).astype(spec.dtype)
+            variables[spec.name] = Variable(dims, data, dict(spec.attrs), mask)
+
+    coords: dict[str, tuple[np.ndarray, dict]] = {}
+    for (j, v), t in zip(cfg.joint_axes, robot.active_types):
+        coords[j] = (v, {"units": "rad" if t == "revolute" else "m", "kind": "joint"})
+    units = {"kp": "1", "ki": "1/s", "b": "N m s/rad"}
+    for g, v in cfg.gains:
+        coords[g] = (v, {"units": units[g], "kind": "gain"})
+    coords["selection"] = (np.array(cfg.selections, dtype=object), {"kind": "selection"})
+    if cfg.has_closed_loop:
+        coords["contact"] = (np.asarray(cfg.contact), {"units": "m", "kind": "contact",
+                                                       "long_name": robot.contact_label()})
+        coords["stiffness"] = (np.asarray(cfg.stiffness), {"units": "N/m", "kind": "stiffness"})
+    if cfg.has_passivity:
+        coords["omega"] = (np.asarray(plan.omega), {"units": "rad/s", "kind": "frequency"})
+    attrs = {
+        "name": cfg.name, "robot": cfg.model, "controller": cfg.kind,
+        "expression_point": cfg.point if isinstance(cfg.point, str) else f"distance_from_tip={cfg.point}",
+        "expression_frame": cfg.frame, "joints": ",".join(j for j, _ in cfg.joint_axes), "n": cfg.n,
+        "rotational_stiffness": cfg.rotational_stiffness, "damping": cfg.damping,
+        "rotational_damping": cfg.rotational_damping, "sweep_sha256": plan.sha256,
+    }
+    for k, v in robot.landmarks().items():
+        attrs[f"landmark_{k}"] = v
+    return Result(coords, variables, attrs, timings)
+
+
+def estimate_result_bytes(cfg: SweepConfig) -> int:
+    """Bytes of the stored variables (uncompressed), from the stages' declarations alone."""
+    plan = Plan(cfg, align=1)
+    return int(sum(math.prod(plan.variable_shape(s)) * sum(v.itemsize for v in s.variables) for s in plan.stages))
