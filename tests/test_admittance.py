@@ -18,13 +18,11 @@ import kdm_sweep  # noqa: F401  (x64)
 from kdm_sweep.physics import admittance as adm
 from kdm_sweep.controllers import force as fc
 from kdm_sweep.controllers import joint_torque as jt
+
+from helpers import rel_err, spd
+
 SEED = 777
 OMEGA = np.logspace(-3, 4, 29)
-
-
-def spd(rng, n, floor=0.3):
-    X = rng.standard_normal((n, n))
-    return X @ X.T + floor * np.eye(n)
 
 
 def selection(mask):
@@ -67,10 +65,6 @@ def ss_Yw(J, M, B, Kp, Ki, S):
 def ss_Ytau(M, B, Kp, Ki):
     n = M.shape[0]
     return ss_Yw(np.eye(n), M, B, Kp, Ki, np.eye(n))
-
-
-def rel_err(a, b):
-    return np.max(np.abs(a - b)) / max(np.max(np.abs(b)), 1e-300)
 
 
 # ------------------------------------------------------------------ pointwise

@@ -14,7 +14,8 @@ from helpers import small_paper
 @pytest.fixture(scope="module")
 def sweep_file(tmp_path_factory):
     p = tmp_path_factory.mktemp("cli") / "s.toml"
-    p.write_text(small_paper(theta1="[0.1, 0.2]", theta2="[0.3]"))
+    p.write_text(small_paper(theta1="[0.1, 0.2]", theta2="[0.3]", prop2_plane="false", finder="false",
+                             experiments="false"))  # the extras: tests/test_atlas.py
     return p
 
 

@@ -23,58 +23,17 @@ import jax.numpy as jnp
 import kdm_sweep  # noqa: F401  (x64)
 from kdm_sweep.physics import environment as cl
 from kdm_sweep.controllers import force as fc
+
+from helpers import T_np, env, mc2e_J, mc2e_tool_R, mc2e_u, scalar_gains, sel, spd
+
 SEED = 2010
-COMPONENTS = ("fx", "fy", "fz", "mx", "my", "mz")
 
 state_matrix = jax.jit(fc.force_state_matrix)
 
 
-def sel(label):
-    names = label.split(",")
-    return np.diag([1.0 if c in names else 0.0 for c in COMPONENTS])
-
-
-def spd(rng, n, floor=0.3):
-    X = rng.standard_normal((n, n))
-    return X @ X.T + floor * np.eye(n)
-
-
-def Rx(a):
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[1.0, 0, 0], [0, c, -s], [0, s, c]])
-
-
-def Ry(a):
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, 0, s], [0, 1.0, 0], [-s, 0, c]])
-
-
-def Rz(a):
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
-
-
-def T_np(r):
-    """v(A + r) = v(A) + ω × r."""
-    T = np.eye(6)
-    for k in range(3):
-        T[:3, 3 + k] = np.cross(np.eye(3)[k], r)
-    return T
-
-
 def mc2e(t1, t2, t3, d4, joints=("theta1", "theta2", "d4")):
     """Closed-form MC2E tip Jacobian (base axes), instrument axis u, tool rotation."""
-    ex = np.array([1.0, 0, 0])
-    a2 = Rx(t1) @ np.array([0, 1.0, 0])
-    u = Rx(t1) @ Ry(t2) @ np.array([0, 0, -1.0])
-    cols = {"theta1": np.r_[d4 * np.cross(ex, u), ex], "theta2": np.r_[d4 * np.cross(a2, u), a2],
-            "theta3": np.r_[np.zeros(3), u], "d4": np.r_[u, np.zeros(3)]}
-    R = Rx(t1) @ Ry(t2) @ Rx(np.pi) @ Rz(t3)
-    return np.stack([cols[j] for j in joints], 1), u, R
-
-
-def env(kt, kr):
-    return np.diag([kt] * 3 + [kr] * 3)
+    return mc2e_J((t1, t2, t3, d4), active=joints), mc2e_u(t1, t2), mc2e_tool_R(t1, t2, t3)
 
 
 def ss_Yw(J, M, B, Kp, Ki, S):
@@ -118,10 +77,6 @@ def check_against_interconnection(J, M, B, Kp, Ki, S, r, Ke, De):
     return lam, lam_cl
 
 
-def gains(n, kp=0.6, ki=1.0, b=50.0):
-    return b * np.eye(n), kp * np.eye(n), ki * np.eye(n)
-
-
 # ------------------------------------------------------------------ vs python-control
 MC2E_CASES = [
     # (label, q, joints, contact, kt, kr, dt, dr)
@@ -143,7 +98,7 @@ def test_state_matrix_eigs_match_feedback_interconnection(case):
     n = len(joints)
     J, u, _ = mc2e(*q, joints=joints)
     M = spd(rng, n) + np.eye(n)
-    B, Kp, Ki = gains(n)
+    B, Kp, Ki = scalar_gains(n)
     r = -c * u  # contact p(c) = P - c u, expression point P
     check_against_interconnection(J, M, B, Kp, Ki, sel(label), r, env(kt, kr), env(dt, dr))
 
@@ -183,7 +138,7 @@ def _exp_class(label, contact):
     """Class from python-control's interconnection poles (structural zeros removed)."""
     J, u, _ = mc2e(0.3, -0.2, 0.0, 0.08)
     M = np.diag([1.0, 1.0, 3.0])
-    B, Kp, Ki = gains(3)
+    B, Kp, Ki = scalar_gains(3)
     S, r, Ke, De = sel(label), -contact * u, env(1e3, 0.0), env(0.0, 0.0)
     lam, lam_cl = check_against_interconnection(J, M, B, Kp, Ki, S, r, Ke, De)
     # oracle abscissa: drop the 6 - n eigenvalues closest to 0 of the interconnection
@@ -282,7 +237,7 @@ def test_theta3_spin_under_point_clamp_is_marginal():
     for q in [(0.2, -0.4, 0.7, 0.1), (-0.6, 0.5, -2.0, 0.03)]:
         J, u, _ = mc2e(*q, joints=joints)
         M = spd(rng, 4) + np.diag([1.0, 1.0, 0.05, 3.0])
-        B, Kp, Ki = gains(4)
+        B, Kp, Ki = scalar_gains(4)
         for label in ("fx,fy,fz,mx,my,mz", "fz,mx,my,mz"):
             for c in (0.0, 0.35):
                 S, r = sel(label), -c * u

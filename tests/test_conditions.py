@@ -17,8 +17,10 @@ import pytest
 
 import kdm_sweep  # noqa: F401  (x64)
 from kdm_sweep.physics import conditions as cond
+
+from helpers import COMPONENTS, sel, spd
+
 SEED = 1234
-COMPONENTS = ("fx", "fy", "fz", "mx", "my", "mz")
 
 assumption1 = jax.jit(cond.assumption1)
 c1_holds = jax.jit(cond.c1_holds)
@@ -26,12 +28,8 @@ prop2_conditions = jax.jit(cond.prop2_conditions)
 prop2_analytic = jax.jit(cond.prop2_analytic)
 
 
-def sel(components):
-    return np.diag([1.0 if c in components else 0.0 for c in COMPONENTS])
-
-
 def all_selections(n):
-    return [sel(c) for c in itertools.combinations(COMPONENTS, n)] + [np.eye(6)]
+    return [sel(",".join(c)) for c in itertools.combinations(COMPONENTS, n)] + [np.eye(6)]
 
 
 def np_full_rank(A, tol=1e-9):
@@ -78,9 +76,9 @@ def test_assumption1_selection_of_zero_rows():
     assert bool(assumption1(J, np.eye(6)))
     # n = 3, J with only linear rows: any selection containing a moment is rank deficient
     J3 = np.vstack([rng.standard_normal((3, 3)), np.zeros((3, 3))])
-    assert bool(assumption1(J3, sel(("fx", "fy", "fz"))))
-    assert not bool(assumption1(J3, sel(("mx", "my", "mz"))))
-    assert not bool(assumption1(J3, sel(("fx", "fy", "mz"))))
+    assert bool(assumption1(J3, sel("fx,fy,fz")))
+    assert not bool(assumption1(J3, sel("mx,my,mz")))
+    assert not bool(assumption1(J3, sel("fx,fy,mz")))
 
 
 @pytest.mark.parametrize("ratio,expected", [(1e-8, True), (2e-9, True), (5e-10, False), (1e-11, False)])
@@ -97,7 +95,7 @@ def test_c1_holds_both_sides_of_tolerance(delta, expected):
     rng = np.random.default_rng(SEED + 3)
     J = rng.standard_normal((6, 4))
     J[:2] = 0.0
-    S = sel(("fz", "mx", "my", "mz"))
+    S = sel("fz,mx,my,mz")
     Jp = J.copy()
     Jp[1, 2] = delta * np.max(np.abs(J))  # a tiny entry in an unselected row
     scale = np.max(np.abs(Jp))
@@ -133,11 +131,6 @@ def np_prop2(M, B, Kp, Ki, tol=1e-9):
     c = np.linalg.eigvalsh(0.5 * (H + H.T))[0] >= -tol * (np.abs(Kq @ B).max() + np.abs(Ki @ M).max())
     d = np.abs(B @ Ki - Ki @ B).max() <= tol * np.abs(B).max() * np.abs(Ki).max()
     return bool(a), bool(b), bool(c), bool(d)
-
-
-def spd(rng, n, floor=0.3):
-    X = rng.standard_normal((n, n))
-    return X @ X.T + floor * np.eye(n)
 
 
 def orth(rng, n):

@@ -48,10 +48,9 @@ from kdm_sweep.controllers import damping_force as dfc
 from kdm_sweep.controllers import damping_velocity as dvc
 from kdm_sweep.controllers import velocity as vc
 
-from helpers import ROOT, shrink
+from helpers import COMPONENTS, ROOT, T_np, env, reduction, rel_err, scalar_gains, sel, shrink, spd
 
 SEED = 4652
-COMPONENTS = ("fx", "fy", "fz", "mx", "my", "mz")
 IDENTITY = ",".join(COMPONENTS)
 JOINTS3 = ("theta1", "theta2", "d4")
 ROBOT3 = MC2E(active=JOINTS3, frozen=(("theta3", 0.0),))
@@ -87,42 +86,6 @@ def _mc2e_cached(q, point, frame):
 def mc2e(q, point="tip", frame="base"):
     """J (6 x n), M (n x n) from kdm_sweep.robots.MC2E, θ3 frozen; u, tool axes R."""
     return tuple(x.copy() for x in _mc2e_cached(tuple(float(v) for v in q), point, frame))
-
-
-def reduction(label):
-    """R (n x 6): the rows of I6 of the selected components, so S = RᵀR."""
-    names = label.split(",")
-    return np.eye(6)[[i for i, c in enumerate(COMPONENTS) if c in names]]
-
-
-def sel(label):
-    R = reduction(label)
-    return R.T @ R
-
-
-def spd(rng, n, floor=0.3):
-    X = rng.standard_normal((n, n))
-    return X @ X.T + floor * np.eye(n)
-
-
-def scalar_gains(n, kp=0.6, ki=1.0, b=50.0):
-    return b * np.eye(n), kp * np.eye(n), ki * np.eye(n)
-
-
-def T_np(r):
-    """v(A + r) = v(A) + ω × r: T(r) = [[I, -[r]×], [0, I]]."""
-    T = np.eye(6)
-    for k in range(3):
-        T[:3, 3 + k] = np.cross(np.eye(3)[k], r)
-    return T
-
-
-def env(t, r):
-    return np.diag([t] * 3 + [r] * 3)
-
-
-def rel_err(a, b):
-    return np.max(np.abs(a - b)) / max(np.max(np.abs(b)), 1e-300)
 
 
 def assumption1_ok(J, R):

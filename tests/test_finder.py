@@ -16,50 +16,11 @@ from kdm_sweep.apps import finder
 from kdm_sweep.io.config import parse_sweep
 from kdm_sweep.robots import MC2E, DHRow, OneDof, Serial
 
-from helpers import ONE_DOF, shrink
-
-NAMES = ("fx", "fy", "fz", "mx", "my", "mz")
-N4 = ("theta1", "theta2", "theta3", "d4")
+from helpers import COMPONENTS, MC2E_JOINTS as N4, ONE_DOF, mc2e_J, shrink
 
 
 # --------------------------------------------------------------------------- oracles
-def Rx(a):
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
-
-
-def Ry(a):
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
-
-
-def Rz(a):
-    c, s = math.cos(a), math.sin(a)
-    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
-
-
-def mc2e_J(qfull, point, frame, active):
-    """Closed form: columns (v; ω) of θ1, θ2, θ3, d4 at the material point δ from the tip.
-
-    ω: e_x, a2 = Rx(θ1) e_y, u, 0. Tip P = d4 u moves with d4 (axis × u) for θ1, θ2,
-    not at all for the spin θ3, and with u for d4; the point P − δ u with
-    (d4 − δ)(axis × u) and u. At the fulcrum (δ = d4) only ḋ4 u is left.
-    """
-    th1, th2, th3, d4 = qfull
-    Rc = Rx(th1) @ Ry(th2)
-    u = Rc @ np.array([0.0, 0.0, -1.0])
-    ex, a2 = np.array([1.0, 0, 0]), Rx(th1) @ np.array([0, 1.0, 0])
-    delta = {"tip": 0.0, "fulcrum": d4}.get(point, point)
-    lever = d4 - delta
-    cols = {"theta1": np.r_[lever * np.cross(ex, u), ex], "theta2": np.r_[lever * np.cross(a2, u), a2],
-            "theta3": np.r_[np.zeros(3), u], "d4": np.r_[u, np.zeros(3)]}
-    J = np.stack([cols[a] for a in active], axis=1)
-    if frame == "tool":
-        R = Rc @ Rx(math.pi) @ Rz(th3)
-        J = np.vstack([R.T @ J[:3], R.T @ J[3:]])
-    return J
-
-
+# the MC2E Jacobian in closed form is helpers.mc2e_J (at the fulcrum, δ = d4, only ḋ4 u is left)
 def mc2e_grid(active, axes, frozen=None):
     """Grid rows (active joints) and the full (θ1, θ2, θ3, d4) per row."""
     Q = np.array(list(itertools.product(*[axes[a] for a in active])), dtype=float)
@@ -75,7 +36,7 @@ def brute_force(Js, n, tol=1e-12, rank_tol=1e-9):
     """{label: (worst residual, assumption 1 everywhere)} for every S ≠ I, one grid point at a time."""
     out = {}
     for keep in itertools.combinations(range(6), n):
-        label = ",".join(NAMES[i] for i in keep)
+        label = ",".join(COMPONENTS[i] for i in keep)
         S = np.diag([1.0 if i in keep else 0.0 for i in range(6)])
         worst, a1 = 0.0, True
         for J in Js:

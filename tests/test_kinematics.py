@@ -1,6 +1,6 @@
 """Oracle tests for kdm_sweep/kinematics.py (SPEC §1).
 
-Every expected value is computed independently here, with NumPy/SciPy
+Every expected value is computed independently, here or in tests/helpers.py, with NumPy/SciPy
 (``np.cross``, ``scipy.spatial.transform.Rotation``, central finite differences),
 never taken from the kernel's own output.
 """
@@ -12,32 +12,15 @@ from scipy.spatial.transform import Rotation
 
 import kdm_sweep  # noqa: F401  (x64)
 from kdm_sweep.physics import kinematics as kin
+
+from helpers import T_np, blockdiag2
+
 RNG_SEED = 20100301
 
 
 @pytest.fixture
 def rng():
     return np.random.default_rng(RNG_SEED)
-
-
-def np_skew(r):
-    return np.array([[0.0, -r[2], r[1]], [r[2], 0.0, -r[0]], [-r[1], r[0], 0.0]])
-
-
-def np_T(r):
-    """Twist transform written from the definition of a rigid twist field:
-    v(A + r) = v(A) + ω × r, ω unchanged."""
-    T = np.eye(6)
-    for k in range(3):  # column k of the upper-right block: ω = e_k
-        e = np.zeros(3)
-        e[k] = 1.0
-        T[:3, 3 + k] = np.cross(e, r)
-    return T
-
-
-def blockdiag2(R):
-    Z = np.zeros((3, 3))
-    return np.block([[R, Z], [Z, R]])
 
 
 # ----------------------------------------------------------------- skew / vee
@@ -72,7 +55,7 @@ def test_twist_transform_matches_rigid_velocity_field(rng):
     for _ in range(10):
         r = rng.standard_normal(3)
         T = np.asarray(kin.twist_transform(jnp.asarray(r)))
-        np.testing.assert_allclose(T, np_T(r), atol=1e-15)
+        np.testing.assert_allclose(T, T_np(r), atol=1e-15)
         v, w = rng.standard_normal(3), rng.standard_normal(3)
         out = T @ np.r_[v, w]
         np.testing.assert_allclose(out[:3], v + np.cross(w, r), atol=1e-14)
@@ -96,7 +79,7 @@ def test_change_point_round_trip(rng):
         J = rng.standard_normal((6, n))
         r = rng.standard_normal(3)
         J1 = kin.change_point(jnp.asarray(J), jnp.asarray(r))
-        np.testing.assert_allclose(np.asarray(J1), np_T(r) @ J, atol=1e-14)
+        np.testing.assert_allclose(np.asarray(J1), T_np(r) @ J, atol=1e-14)
         back = kin.change_point(J1, jnp.asarray(-r))
         np.testing.assert_allclose(np.asarray(back), J, atol=1e-14)
 

@@ -7,10 +7,12 @@ import sys
 import textwrap
 
 import numpy as np
+import pytest
 
 from helpers import ROOT, small_paper
 
 
+@pytest.mark.slow  # ~50 s; tests/test_distributed.py compares 1-device workers with a 2-device client in CI
 def test_two_host_devices_match_one(tmp_path):
     sweep = tmp_path / "s.toml"
     sweep.write_text(small_paper(theta1="[-0.3, 0.2, 0.5]", theta2="[0.1, -0.4]").replace(

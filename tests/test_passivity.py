@@ -26,58 +26,24 @@ import kdm_sweep  # noqa: F401  (x64)
 from kdm_sweep.physics import passivity as pas
 from kdm_sweep.controllers import force as fc
 from kdm_sweep.controllers import joint_torque as jt
+
+from helpers import mc2e_J, scalar_gains, sel, spd
+
 SEED = 31337
 OMEGA = np.logspace(-3, 4, 256)
 
 force_passivity = jax.jit(fc.force_passivity)
 joint_torque_passivity = jax.jit(jt.joint_torque_passivity)
 
-COMPONENTS = ("fx", "fy", "fz", "mx", "my", "mz")
-
-
-def sel(label):
-    names = label.split(",")
-    return np.diag([1.0 if c in names else 0.0 for c in COMPONENTS])
-
-
-def spd(rng, n, floor=0.3):
-    X = rng.standard_normal((n, n))
-    return X @ X.T + floor * np.eye(n)
-
-
-def Rx(a):
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[1.0, 0, 0], [0, c, -s], [0, s, c]])
-
-
-def Ry(a):
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, 0, s], [0, 1.0, 0], [-s, 0, c]])
-
-
 def mc2e_J_tip(t1, t2, d4, with_theta3=False):
     """Closed-form MC2E Jacobian at the tip, base axes (SPEC §2)."""
-    ex = np.array([1.0, 0, 0])
-    a2 = Rx(t1) @ np.array([0, 1.0, 0])
-    u = Rx(t1) @ Ry(t2) @ np.array([0, 0, -1.0])
-    cols = [np.r_[d4 * np.cross(ex, u), ex], np.r_[d4 * np.cross(a2, u), a2]]
-    if with_theta3:
-        cols.append(np.r_[np.zeros(3), u])
-    cols.append(np.r_[u, np.zeros(3)])
-    return np.stack(cols, 1)
+    active = ("theta1", "theta2", "theta3", "d4") if with_theta3 else ("theta1", "theta2", "d4")
+    return mc2e_J((t1, t2, 0.0, d4), active=active)
 
 
 def mc2e_J_fulcrum_tool(t1, t2, t3):
-    """n = 4 at the fulcrum in tool axes: rows vx, vy are zero."""
-    ex = np.array([1.0, 0, 0])
-    a2 = Rx(t1) @ np.array([0, 1.0, 0])
-    u = Rx(t1) @ Ry(t2) @ np.array([0, 0, -1.0])
-    c3, s3 = np.cos(t3), np.sin(t3)
-    R = Rx(t1) @ Ry(t2) @ Rx(np.pi) @ np.array([[c3, -s3, 0], [s3, c3, 0], [0, 0, 1.0]])
-    J0 = np.stack([np.r_[np.zeros(3), ex], np.r_[np.zeros(3), a2], np.r_[np.zeros(3), u],
-                   np.r_[u, np.zeros(3)]], 1)
-    Z = np.zeros((3, 3))
-    return np.block([[R.T, Z], [Z, R.T]]) @ J0
+    """n = 4 at the fulcrum in tool axes: rows vx, vy are zero (independent of d4)."""
+    return mc2e_J((t1, t2, t3, 0.1), "fulcrum", "tool")
 
 
 # ------------------------------------------------------------------ NumPy oracles
@@ -120,10 +86,6 @@ def ispassive(sys):
         return control.ispassive(sys)
     except ValueError:  # cvxopt: ill-conditioned; see the module docstring
         return control.ispassive(control.ss(sys.A - 1e-9 * np.eye(sys.nstates), sys.B, sys.C, sys.D))
-
-
-def scalar_gains(n, kp, ki, b):
-    return b * np.eye(n), kp * np.eye(n), ki * np.eye(n)
 
 
 # ------------------------------------------------------------------ building blocks

@@ -19,6 +19,8 @@ import pytest
 import kdm_sweep  # noqa: F401  (x64)
 from kdm_sweep.robots import MC2E, DHRow, Link, OneDof, Serial
 
+from helpers import MC2E_JOINTS as MC2E_NAMES, Rx, Ry, Rz, T_np, blockdiag2, mc2e_J, mc2e_tool_R, mc2e_u, vee_np
+
 SEED = 4242
 H = 1e-6  # finite-difference step
 FD_ATOL = 2e-8
@@ -27,38 +29,7 @@ EX, EY, EZ = np.eye(3)
 
 
 # ======================================================================= NumPy helpers
-def Rx(a):
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[1.0, 0, 0], [0, c, -s], [0, s, c]])
-
-
-def Ry(a):
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, 0, s], [0, 1.0, 0], [-s, 0, c]])
-
-
-def Rz(a):
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, -s, 0], [s, c, 0], [0, 0, 1.0]])
-
-
-def vee_np(W):
-    return np.array([W[2, 1] - W[1, 2], W[0, 2] - W[2, 0], W[1, 0] - W[0, 1]]) / 2
-
-
-def T_np(r):
-    """Twist transform from the rigid velocity field v(A + r) = v(A) + ω × r."""
-    T = np.eye(6)
-    for k in range(3):
-        T[:3, 3 + k] = np.cross(np.eye(3)[k], r)
-    return T
-
-
-def blockdiag2(R):
-    Z = np.zeros((3, 3))
-    return np.block([[R, Z], [Z, R]])
-
-
+# Rx, Ry, Rz, vee_np, T_np, blockdiag2 and the MC2E closed forms: tests/helpers.py
 def fd_jacobian(pose, q, h=H):
     """6 x n central-difference twist Jacobian of pose(q) -> (p, R), base axes."""
     q = np.asarray(q, float)
@@ -87,18 +58,9 @@ def with_active(robot_names, active, frozen, fn):
 
 
 # ---- MC2E, SPEC §2 --------------------------------------------------------------
-MC2E_NAMES = ("theta1", "theta2", "theta3", "d4")
-
-
-def mc2e_u(t1, t2):
-    return Rx(t1) @ Ry(t2) @ (-EZ)
-
-
 def mc2e_tool_pose(qf):
     t1, t2, t3, d4 = qf
-    u = mc2e_u(t1, t2)
-    R = Rx(t1) @ Ry(t2) @ Rx(np.pi) @ Rz(t3)
-    return d4 * u, R
+    return d4 * mc2e_u(t1, t2), mc2e_tool_R(t1, t2, t3)
 
 
 def mc2e_point_pose(delta):
@@ -107,19 +69,6 @@ def mc2e_point_pose(delta):
         P, R = mc2e_tool_pose(qf)
         return P - delta * mc2e_u(qf[0], qf[1]), R
     return pose
-
-
-def mc2e_closed_form_tip(qf, active):
-    t1, t2, t3, d4 = qf
-    u = mc2e_u(t1, t2)
-    a2 = Rx(t1) @ EY
-    cols = {
-        "theta1": np.r_[d4 * np.cross(EX, u), EX],
-        "theta2": np.r_[d4 * np.cross(a2, u), a2],
-        "theta3": np.r_[np.zeros(3), u],
-        "d4": np.r_[u, np.zeros(3)],
-    }
-    return np.stack([cols[a] for a in active], axis=1)
 
 
 def mc2e_inertia_np(qf, L=0.35, rotor=(0.9, 0.9, 0.01, 2.5), mc=0.8, off=0.06,
@@ -252,7 +201,7 @@ def test_mc2e_tip_jacobian_closed_form(variant):
         if variant == "n3":
             qf[2] = 0.37
         qa = np.array([qf[MC2E_NAMES.index(a)] for a in v["active"]])
-        np.testing.assert_allclose(J_of(robot, qa), mc2e_closed_form_tip(qf, v["active"]), atol=1e-14)
+        np.testing.assert_allclose(J_of(robot, qa), mc2e_J(qf, active=v["active"]), atol=1e-14)
 
 
 def test_mc2e_tool_pose_and_points():

@@ -26,6 +26,9 @@ import kdm_sweep  # noqa: F401  (x64)
 from kdm_sweep.physics import environment as cl
 from kdm_sweep.apps import simulate as sm
 from kdm_sweep.controllers import force as fc
+
+from helpers import T_np, mc2e_J, mc2e_u
+
 Q0 = np.array([0.2, -0.1, 0.08])
 L = 0.35
 KP, KI, BB = 0.6 * np.eye(3), np.eye(3), 50.0 * np.eye(3)
@@ -48,39 +51,15 @@ def idx(o, name):
     return list(o["scenario"]).index(name)
 
 
-# ---- independent NumPy model ----------------------------------------------
-def Rx(a):
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[1.0, 0, 0], [0, c, -s], [0, s, c]])
-
-
-def Ry(a):
-    c, s = np.cos(a), np.sin(a)
-    return np.array([[c, 0, s], [0, 1.0, 0], [-s, 0, c]])
-
-
-def skew(r):
-    return np.array([[0, -r[2], r[1]], [r[2], 0, -r[0]], [-r[1], r[0], 0]])
-
-
-def T_np(r):
-    T = np.eye(6)
-    T[:3, 3:] = -skew(r)
-    return T
-
-
+# ---- independent NumPy model (T_np, mc2e_u, mc2e_J: tests/helpers.py) -----
 def axis(q):
-    return Rx(q[0]) @ Ry(q[1]) @ np.array([0.0, 0.0, -1.0])
+    """Instrument axis u at q = (θ1, θ2, d4)."""
+    return mc2e_u(q[0], q[1])
 
 
 def jac_tip(q):
-    u = axis(q)
-    P = q[2] * u
-    ex, a2 = np.array([1.0, 0, 0]), Rx(q[0]) @ np.array([0.0, 1, 0])
-    J = np.zeros((6, 3))
-    J[:3, 0], J[:3, 1], J[:3, 2] = np.cross(ex, P), np.cross(a2, P), u
-    J[3:, 0], J[3:, 1] = ex, a2
-    return J
+    """Closed-form tip Jacobian (base axes) at q = (θ1, θ2, d4): e_x × P, a2 × P, u over e_x, a2, 0."""
+    return mc2e_J((q[0], q[1], 0.0, q[2]), active=("theta1", "theta2", "d4"))
 
 
 def tri(t, period, phase):
@@ -208,7 +187,7 @@ def test_exp1_controllers_identical_at_tip(out):
         np.testing.assert_allclose(out[key][a], out[key][b], rtol=1e-9, atol=1e-12)
 
 
-def rel_err(o, name, model, t_from=20.0):
+def tracking_rel_err(o, name, model, t_from=20.0):
     i = idx(o, name)
     w = o["time"] >= t_from
     e = o["tau_meas"][i, model, w] - o["tau_d"][i, model, w]
@@ -225,7 +204,7 @@ def test_exp1_exp3_bounded_and_tracking(out, stiff, name):
         assert out["max_force"][i, m] < 6.0
         assert np.abs(out["q"][i, m] - Q0).max() < 0.05
         assert abs(out["growth_rate"][i, m]) < 0.05  # neither growing nor decaying: it tracks w_d
-        err, err_stiff = rel_err(out, name, m), rel_err(stiff, name, m)
+        err, err_stiff = tracking_rel_err(out, name, m), tracking_rel_err(stiff, name, m)
         # d4 (k_t along the axis) tracks within 2 % at k_t = 1000 N/m
         assert err[2] < 0.02
         if name == "exp3_A_H":

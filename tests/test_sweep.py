@@ -196,10 +196,8 @@ def test_keep_selects_exactly_the_points_where_assumption1_holds():
         assert np.array_equal(got, np.array([defined[c, s] for c, s in zip(multi[0], multi[2])]))
 
 
-def test_size_estimate_is_the_declared_variables():
+def test_size_estimate_is_the_declared_variables(paper):
     """``estimate_result_bytes`` is read off the stages' declarations: it equals the bytes
     of the variables a run stores."""
-    text = small_paper(theta1="[-0.3, 0.2, 0.5]", theta2="[0.1, -0.4]", contact="[0.0, 0.2, 0.35]")
-    cfg = kdm_sweep.parse_sweep(text)
-    res = kdm_sweep.run_sweep(cfg, progress=False)
-    assert estimate_result_bytes(cfg) == sum(v.data.nbytes for v in res.variables.values())
+    assert estimate_result_bytes(kdm_sweep.parse_sweep(small_paper())) == \
+        sum(v.data.nbytes for v in paper.variables.values())

@@ -22,7 +22,7 @@ def test_validators_pass_at_reduced_size(prop):
 
 
 def test_prop3_finds_the_mc2e_fulcrum_selection():
-    rep = val.validate_prop3(n_cases=16)
+    rep = val.validate_prop3(n_cases=16, ns=(3,))  # every n: test_validators_pass_at_reduced_size
     row = rep.extra["by_case"]["mc2e fulcrum/tool n=4"]
     assert row["passive selections S != I"] == ["fz,mx,my,mz"]
     assert rep.extra["by_case"]["mc2e tip/base n=3"]["passive selections S != I"] == []

@@ -237,12 +237,13 @@ def _force_cases(Js, Ms, gains, selections):
     return evaluate(lambda case, S: k(case[0], case[1], case[2], S), [(Js, Ms, gains), Ss])
 
 
-def validate_prop3(n_cases=64, seed=0, **_) -> Report:
-    """Prop. 3: Y_w passive iff C1 (S J = J) and C2 ((21)), every selection."""
+def validate_prop3(n_cases=64, seed=0, ns=(1, 2, 3, 4, 5), **_) -> Report:
+    """Prop. 3: Y_w passive iff C1 (S J = J) and C2 ((21)), every selection; random
+    Jacobians for each n of ``ns``, then mc2e."""
     rng = np.random.default_rng(seed)
     num_all, ana_all, counter = [], [], []
     per_n = {}
-    for n in (1, 2, 3, 4, 5):
+    for n in ns:
         Js = _random_jacobians(rng, n, n_cases)
         Ms = random_spd(rng, n, n_cases)
         smax = np.linalg.svd(Ms, compute_uv=False)[:, 0]

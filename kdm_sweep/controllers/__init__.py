@@ -4,6 +4,7 @@ a sweep file's ``controller.kind`` to its class. Register a kind of your own wit
 
 from __future__ import annotations
 
+from ..registry import Registry
 from .base import Controller, Point
 from .damping_force import DampingForce
 from .damping_velocity import DampingVelocity
@@ -14,27 +15,8 @@ from .velocity import Velocity
 __all__ = ["REGISTRY", "register", "unregister", "lookup", "Controller", "Point", "Force", "JointTorque",
            "Velocity", "DampingForce", "DampingVelocity"]
 
-REGISTRY: dict[str, type[Controller]] = {}
-
-
-def register(cls: type[Controller]) -> type[Controller]:
-    """Add a :class:`Controller` subclass under its ``name`` (usable as a decorator)."""
-    if not (isinstance(cls, type) and issubclass(cls, Controller)) or not isinstance(getattr(cls, "name", None), str):
-        raise TypeError(f"{cls!r} is not a Controller subclass with a 'name'")
-    REGISTRY[cls.name] = cls
-    return cls
-
-
-def unregister(name: str) -> None:
-    REGISTRY.pop(name, None)
-
-
-def lookup(kind: str, path: str = "controller.kind") -> type[Controller]:
-    """The class of a kind name (``ConfigError`` naming ``path`` with a "did you mean")."""
-    from ..io.keys import choose
-
-    return choose(kind, path, REGISTRY)
-
+REGISTRY: Registry[Controller] = Registry(Controller, "name", "controller.kind")
+register, unregister, lookup = REGISTRY.register, REGISTRY.unregister, REGISTRY.lookup
 
 for _cls in (Force, JointTorque, Velocity, DampingForce, DampingVelocity):
     register(_cls)

@@ -168,31 +168,6 @@ def force_state_matrix(J, M, B, Kp, Ki, S, r, K_e, D_e):
     ])
 
 
-def _sum(xs):
-    xs = list(xs)
-    out = xs[0]
-    for x in xs[1:]:
-        out = out + x
-    return out
-
-
-def _lmat(A):
-    return [[A[i, j] for j in range(A.shape[1])] for i in range(A.shape[0])]
-
-
-def _lmm(A, B):
-    return [[_sum(A[i][l] * B[l][j] for l in range(len(B))) for j in range(len(B[0]))]
-            for i in range(len(A))]
-
-
-def _ladd(A, B):
-    return [[a + b for a, b in zip(ra, rb)] for ra, rb in zip(A, B)]
-
-
-def _lT(A):
-    return [list(col) for col in zip(*A)]
-
-
 def _cross_rows(r, V):
     """``r × v`` for every column ``v`` of the 3 x k list-matrix ``V``."""
     k = range(len(V[0]))
@@ -205,24 +180,24 @@ def _pencil_lists(J, M, B, Kp, Ki, S, r, K_e, D_e, one=None):
     """The pencil's coefficients ``(C0, C1, C2, C3)`` as nested lists of scalars (the
     form :mod:`kdm_sweep.numerics.hurwitz` works on: elementwise arithmetic only)."""
     keep = (lambda t: t) if one is None else (lambda t: hurwitz.materialise(t, one))
-    J, M, B, Kp, Ki, S, K_e, D_e = map(_lmat, (J, M, B, Kp, Ki, S, K_e, D_e))
+    J, M, B, Kp, Ki, S, K_e, D_e = map(hurwitz.as_lists, (J, M, B, Kp, Ki, S, K_e, D_e))
     r = [r[i] for i in range(3)]
     # T(r) V = [V_lin - r × V_ang; V_ang];  T(r)^T W = [W_lin; r × W_lin + W_ang]
     cr = _cross_rows(r, J[3:])
     Jc = [[a - b for a, b in zip(J[i], cr[i])] for i in range(3)] + J[3:]
-    JT, JcT = _lT(J), _lT(Jc)
+    JT, JcT = hurwitz.lists_transpose(J), hurwitz.lists_transpose(Jc)
 
     def gains(E):
-        X = keep(_lmm(E, Jc))
+        X = keep(hurwitz.lists_matmul(E, Jc))
         cx = _cross_rows(r, X[:3])
         Z = X[:3] + [[a + b for a, b in zip(X[3 + i], cx[i])] for i in range(3)]
-        W = keep(_lmm(S, Z))
-        return _lmm(JcT, X), keep(_lmm(JT, W))  # G_a = J_c^T E J_c, G_m = J^T S T^T E J_c
+        W = keep(hurwitz.lists_matmul(S, Z))
+        return hurwitz.lists_matmul(JcT, X), keep(hurwitz.lists_matmul(JT, W))  # G_a = J_c^T E J_c, G_m = J^T S T^T E J_c
 
     Ga, Gm = gains(K_e)
     GaD, GmD = gains(D_e)
-    C = (_lmm(Ki, Gm), _ladd(_ladd(Ga, _lmm(Kp, Gm)), _lmm(Ki, GmD)),
-         _ladd(_ladd(B, GaD), _lmm(Kp, GmD)))
+    C = (hurwitz.lists_matmul(Ki, Gm), hurwitz.lists_add(hurwitz.lists_add(Ga, hurwitz.lists_matmul(Kp, Gm)), hurwitz.lists_matmul(Ki, GmD)),
+         hurwitz.lists_add(hurwitz.lists_add(B, GaD), hurwitz.lists_matmul(Kp, GmD)))
     return keep(C) + (M,)
 
 

@@ -107,6 +107,7 @@ from jax import lax
 
 __all__ = [
     "poly_abscissa_class", "pencil_abscissa_class", "pencil_charpoly", "poly_det", "opaque_one", "materialise",
+    "as_lists", "lists_matmul", "lists_add", "lists_transpose",
     "STABLE", "MARGINAL", "UNSTABLE", "EPS_REL", "DEFLATE_TOL", "GRAEFFE_STEPS", "BISECTION_STEPS", "NEWTON_STEPS",
 ]
 
@@ -135,12 +136,32 @@ def materialise(tree, one):
 
 
 # --------------------------------------------------------------------------- scalar lists
+# A matrix as nested Python lists of per-point scalars: under vmap each entry is its own
+# (batch,) array and XLA sees elementwise arithmetic only (module notes).
 def _sum(xs):
     xs = list(xs)
     out = xs[0]
     for x in xs[1:]:
         out = out + x
     return out
+
+
+def as_lists(A):
+    """The entries of an array ``A`` (m x k) as nested lists."""
+    return [[A[i, j] for j in range(A.shape[1])] for i in range(A.shape[0])]
+
+
+def lists_matmul(A, B):
+    return [[_sum(A[i][l] * B[l][j] for l in range(len(B))) for j in range(len(B[0]))]
+            for i in range(len(A))]
+
+
+def lists_add(A, B):
+    return [[a + b for a, b in zip(ra, rb)] for ra, rb in zip(A, B)]
+
+
+def lists_transpose(A):
+    return [list(col) for col in zip(*A)]
 
 
 # --------------------------------------------------------------------------- determinant

@@ -84,6 +84,11 @@ class Robot(abc.ABC):
         return cls(active=tuple(joints), frozen=frozen, inertia_constant=const, **kw)
 
     @classmethod
+    @abc.abstractmethod
+    def example(cls) -> "Robot":
+        """A typical instance with a body-model inertia, for the generic tests over the registry."""
+
+    @classmethod
     def _parse_structure(cls, table: dict, source_dir) -> tuple[dict, tuple[str, ...]]:
         """Constructor keywords from the model-specific keys, and the joint names."""
         return {}, cls.__dataclass_fields__["joint_names"].default  # pragma: no cover - overridden

@@ -51,6 +51,10 @@ class MC2E(Robot):
         object.__setattr__(self, "joint_types", ("revolute", "revolute", "revolute", "prismatic"))
 
     @classmethod
+    def example(cls):
+        return cls(active=("theta1", "theta2", "d4"), frozen=(("theta3", 0.3),))
+
+    @classmethod
     def _parse_structure(cls, table, source_dir):
         kw = {}
         if "instrument_length" in table:

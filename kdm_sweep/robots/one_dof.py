@@ -35,6 +35,10 @@ class OneDof(Robot):
         object.__setattr__(self, "joint_types", ("revolute",))
 
     @classmethod
+    def example(cls):
+        return cls(active=("theta",))
+
+    @classmethod
     def _parse_structure(cls, table, source_dir):
         kw = {}
         if "sensor_offset" in table:

@@ -59,6 +59,17 @@ class Serial(Robot):
         object.__setattr__(self, "joint_types", tuple(r.type for r in self.rows))
 
     @classmethod
+    def example(cls):
+        """A planar-plus-wrist arm: revolute, revolute, prismatic, with link bodies."""
+        rows = (DHRow("revolute", a=0.4, d=0.1), DHRow("revolute", a=0.3, alpha=1.5707963267948966),
+                DHRow("prismatic", theta=0.2))
+        links = tuple(Link(m, c, tuple(map(tuple, np.diag(i)))) for m, c, i in (
+            (2.0, (-0.2, 0.0, 0.0), (0.02, 0.03, 0.03)), (1.0, (-0.15, 0.0, 0.01), (0.01, 0.012, 0.011)),
+            (0.5, (0.0, 0.0, -0.05), (0.004, 0.004, 0.001))))
+        return cls(active=("q1", "q2", "q3"), rows=rows, links=links, tool_translation=(0.0, 0.0, 0.05),
+                   tool_rpy=(0.1, -0.2, 0.3))
+
+    @classmethod
     def _parse_structure(cls, table, source_dir):
         dh = table.get("dh")
         if not isinstance(dh, list) or not dh:

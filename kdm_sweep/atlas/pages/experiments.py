@@ -93,7 +93,7 @@ def _experiments_page(fig, res, chunk, slots):
     if res.has("sim_tau_meas"):
         panels.append(("tau", _effort_label(res, jn)))
     if res.has("sim_w_e"):
-        panels += [("force", "forces at P, f [N]"), ("moment", "moments at P, m [N·m]")]
+        panels += [("forces", "forces at P, f [N]"), ("moments", "moments at P, m [N·m]")]
     rows = max(len(chunk), slots)
     top, bottom = 0.845, 0.12
     gs = fig.add_gridspec(rows, len(panels), left=0.065, right=0.985, top=top, bottom=bottom, wspace=0.27,
@@ -123,15 +123,15 @@ def _experiments_page(fig, res, chunk, slots):
             facts.append(f"command reaches ±{fmt_num(tmax) if tmax is not None else 'τ_max'} at "
                          f"t = {float(sat[0][si, main]):.1f} s (nonlinear)")
         axes = [fig.add_subplot(gs[r, c]) for c in range(len(panels))]
-        for ax, (kind, ylabel) in zip(axes, panels):
-            if kind == "tau":
+        for ax, (what, ylabel) in zip(axes, panels):
+            if what == "tau":
                 des = res.vars["sim_tau_d"][0][si] if res.has("sim_tau_d") else None
                 meas = res.vars["sim_tau_meas"][0][si]
                 idx = list(range(meas.shape[-1]))
             else:
                 des = res.vars["sim_w_d"][0][si] if res.has("sim_w_d") else None
                 meas = res.vars["sim_w_e"][0][si]
-                idx = [0, 1, 2] if kind == "force" else [3, 4, 5]
+                idx = [0, 1, 2] if what == "forces" else [3, 4, 5]
             shown = []
             for k, i in enumerate(idx):
                 col = COMPONENT_COLORS[k % 3]

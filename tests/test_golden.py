@@ -1,0 +1,74 @@
+"""Golden regression sweeps (tests/golden/): one small sweep per controller kind and
+variant, plus mc2e with n = 4 and a serial arm. Their expected values were recorded with
+kdm_sweep b320ab0, before the redesign into controller and robot objects; the redesign
+promised that no number moves: classes and verdicts identical, masks identical, floats
+to 1e-12 relative.
+
+Each sweep also draws the atlas's frequency curves (``[atlas] frequency_plots``), which
+come from the controller object's own admittance: for every registered kind, ν on the
+frequency page must have the stored passivity index of the worst point as its minimum
+(before the redesign the joint_torque page plotted ν of the 6 x 6 ``J Y_τ Jᵀ``, never
+above 0, against a stored index of the n x n ``Y_τ``)."""
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import kdm_sweep
+from kdm_sweep import controllers
+from kdm_sweep.api import compute
+
+GOLDEN = Path(__file__).parent / "golden"
+IN_CI = {"force", "joint_torque", "velocity", "damping_force_eq40", "damping_velocity_eq48"}
+NAMES = [p.stem if p.stem in IN_CI else pytest.param(p.stem, marks=pytest.mark.slow)
+         for p in sorted(GOLDEN.glob("*.toml"))]
+_RESULTS: dict = {}
+
+
+def _result(name):
+    if name not in _RESULTS:
+        _RESULTS[name] = compute(kdm_sweep.load_sweep(GOLDEN / f"{name}.toml"), progress=False)
+    return _RESULTS[name]
+
+
+def test_every_registered_kind_has_a_golden_sweep():
+    kinds = {kdm_sweep.load_sweep(p).kind for p in GOLDEN.glob("*.toml")}
+    assert kinds == set(controllers.REGISTRY)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_golden_values_have_not_moved(name):
+    res = _result(name)
+    expected = np.load(GOLDEN / f"{name}.npz")
+    names = [k for k in expected.files if not k.endswith("__mask")]
+    assert names and set(names) <= set(res.variables)
+    for k in names:
+        v, exp = res.variables[k], expected[k]
+        assert v.data.shape == exp.shape, k
+        defined = np.ones(exp.shape, bool)
+        if f"{k}__mask" in expected.files:
+            mask = expected[f"{k}__mask"]
+            np.testing.assert_array_equal(v.mask, mask, err_msg=k)
+            defined = ~mask
+        if np.issubdtype(exp.dtype, np.floating):
+            np.testing.assert_allclose(v.data[defined], exp[defined], rtol=1e-12, atol=1e-15, err_msg=k)
+        else:
+            np.testing.assert_array_equal(v.data[defined], exp[defined], err_msg=k)
+
+
+@pytest.mark.parametrize("name", NAMES)
+def test_frequency_page_minimum_is_the_stored_index(name):
+    res = _result(name)
+    idx = res.variables["passivity_index"]
+    nu = res.variables["nu_worst"]
+    sel = list(idx.dims).index("selection")
+    checked = 0
+    for s in range(nu.data.shape[0]):
+        stored = np.take(np.where(idx.mask, np.inf, idx.data), s, axis=sel)
+        if nu.mask[s].all():
+            assert not np.isfinite(stored).any()
+            continue
+        assert abs(nu.data[s].min() - stored.min()) <= 1e-9, (name, s, nu.data[s].min(), stored.min())
+        checked += 1
+    assert checked > 0
