@@ -75,3 +75,23 @@ def test_find_selections_command(capsys):
     out = capsys.readouterr().out
     line = next(l for l in out.splitlines() if "fz,mx,my,mz" in l)
     assert line.split()[:3] == ["fulcrum", "tool", "fz,mx,my,mz"]
+
+
+def test_resume_on_a_complete_output_is_idempotent(tmp_path, sweep_file, capsys):
+    """Job arrays and requeued cluster jobs re-run the same command: ``--resume`` on a
+    finished output of the same sweep exits 0 and recomputes nothing; on the finished
+    output of another sweep it still refuses (exit 2)."""
+    out = tmp_path / "r.h5"
+    assert main(["run", str(sweep_file), "-o", str(out), "--quiet"]) == 0
+    before = out.stat().st_mtime_ns
+    capsys.readouterr()
+    assert main(["run", str(sweep_file), "-o", str(out), "--quiet", "--resume"]) == 0
+    msg = capsys.readouterr().out.strip()
+    assert msg.endswith("already complete for this sweep; nothing recomputed") and len(msg.splitlines()) == 1
+    assert out.stat().st_mtime_ns == before
+    other = tmp_path / "other.toml"
+    other.write_text(sweep_file.read_text().replace("kp = [0.6]", "kp = [0.7]"))
+    assert main(["run", str(other), "-o", str(out), "--quiet", "--resume"]) == 2
+    err = capsys.readouterr().err
+    assert "another sweep" in err and len(err.strip().splitlines()) == 1
+    assert out.stat().st_mtime_ns == before

@@ -16,7 +16,7 @@ from kdm_sweep.apps import finder
 from kdm_sweep.io.config import parse_sweep
 from kdm_sweep.robots import MC2E, DHRow, OneDof, Serial
 
-from helpers import COMPONENTS, MC2E_JOINTS as N4, ONE_DOF, mc2e_J, shrink
+from helpers import COMPONENTS, MC2E_JOINTS as N4, ONE_DOF, mc2e_J, shrink, small_paper
 
 
 # --------------------------------------------------------------------------- oracles
@@ -187,3 +187,24 @@ def test_format_table():
     assert [ln[col:col + 4] for ln in lines[2:]] == ["tool", "base"]
     assert "2.10e-16" in lines[2] and "2.50e-01" in lines[3]
     assert finder.format_table([]).splitlines()[-1] == "(none)"
+
+
+def test_distinct_near_misses_are_listed_once():
+    """The atlas lists each distinct nearest miss once: the paper sweep's 18 near misses
+    (9 points x 2 frames) are fz,mx,my with residual sin 0.6, limited by fx in base axes
+    and by mz in tool axes: two rows."""
+    from kdm_sweep.apps.extras import finder_table
+
+    cfg = parse_sweep(small_paper(theta1="[-0.6, 0.6]", theta2="[-0.6, 0.6]"))
+    _, near = finder.scan_selections_for_config(cfg)
+    rows = finder.distinct(near)
+    assert len(rows) < len(near)
+    keys = [(r["selection"], round(r["worst_residual"], 12), r["limiting"]) for r in rows]
+    assert len(set(keys)) == len(keys) == 2
+    assert {(r["frame"], r["limiting"]) for r in rows} == {("base", "fx"), ("tool", "mz")}
+    assert sum(len(r["point"].split(", ")) * len(r["frame"].split(", ")) for r in rows) >= len(near)
+    _, v = finder_table(cfg)
+    got = sorted(zip(v["finder_selection"].data, v["finder_residual"].data, v["finder_frame"].data))
+    assert len(got) == len(set(got)) == len(rows)
+    worst = [r for r in rows if abs(r["worst_residual"] - np.sin(0.6)) < 1e-12]
+    assert len(worst) == 2 and all(len(r["point"].split(", ")) == 9 for r in worst)

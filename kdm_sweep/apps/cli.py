@@ -86,6 +86,21 @@ def _size_check(cfg, out: Path, limit):
         raise InputError(f"{out.parent}: about {2 * est / 1e9:.3g} GB needed, only {free / 1e9:.3g} GB free")
 
 
+def _complete_for(out: Path, cfg) -> bool:
+    """Whether ``out`` is a finished result of exactly this sweep (its stored SHA-256)."""
+    import hashlib
+
+    from ..io.store import ResultFileError, open_result
+
+    try:
+        with open_result(out) as f:
+            stored = f.attrs.get("sweep_sha256", b"")
+    except (ResultFileError, OSError):
+        return False
+    stored = stored.decode() if isinstance(stored, bytes) else str(stored)
+    return stored == hashlib.sha256(cfg.text.encode()).hexdigest()
+
+
 def cmd_run(args):
     from ..engine.checkpoint import parts_dir
     from ..io.config import load_sweep
@@ -96,7 +111,11 @@ def cmd_run(args):
         raise InputError(f"{out.parent}: no such directory")
     _size_check(cfg, out, args.max_bytes)
     if out.exists() and not args.force:
-        raise InputError(f"{out}: exists; pass --force to overwrite it")
+        if args.resume and _complete_for(out, cfg):  # job arrays and requeued jobs re-run the same command
+            print(f"{out}: already complete for this sweep; nothing recomputed")
+            return EXIT_OK
+        hint = " (it holds another sweep's result)" if args.resume else ""
+        raise InputError(f"{out}: exists{hint}; pass --force to overwrite it")
     parts = parts_dir(out)
     if parts.exists() and not (args.resume or args.force):
         raise InputError(f"{parts}: an interrupted run left partial results; pass --resume to continue "

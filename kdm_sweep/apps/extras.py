@@ -102,7 +102,7 @@ def finder_table(cfg):
     from . import finder
 
     found, near = finder.scan_selections_for_config(cfg)
-    rows = [dict(r, found=1) for r in found] + [dict(r, found=0) for r in near]
+    rows = [dict(r, found=1) for r in found] + [dict(r, found=0) for r in finder.distinct(near)]
     N = len(rows)
     coords = {"finder_row": (np.arange(N, dtype=np.int64), {"kind": "row"})}
     s = lambda key: np.array([str(r[key]) for r in rows], dtype=object)  # noqa: E731

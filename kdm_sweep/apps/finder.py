@@ -226,6 +226,30 @@ def scan_selections(robot: Robot, Q, points=None, frames=FRAMES, tol: float = C1
     return found, near
 
 
+def distinct(rows, rtol: float = 1e-12) -> list[dict]:
+    """Rows merged where they give the same selection with the same worst residual (to
+    ``rtol``) and the same limiting component: one row whose ``point`` and ``frame`` list
+    every place it stands for (``"tip, fulcrum, 0.050 m from tip"``; ``"base, tool"``),
+    in first-seen order. The paper sweep's 18 near misses (9 points x 2 frames, all
+    ``fz,mx,my`` with residual sin 0.6) become two: limited by ``fx`` in base axes and
+    by ``mz`` in tool axes."""
+    groups: list[tuple[dict, list, list]] = []
+    for r in rows:
+        for head, points, frames in groups:
+            if (head["selection"] == r["selection"] and head.get("limiting") == r.get("limiting")
+                    and abs(head["worst_residual"] - r["worst_residual"])
+                    <= rtol * max(abs(head["worst_residual"]), abs(r["worst_residual"]), 1e-300)):
+                break
+        else:
+            head, points, frames = dict(r), [], []
+            groups.append((head, points, frames))
+        if r["point"] not in points:
+            points.append(r["point"])
+        if r["frame"] not in frames:
+            frames.append(r["frame"])
+    return [dict(head, point=", ".join(map(str, points)), frame=", ".join(frames)) for head, points, frames in groups]
+
+
 def find_selections(robot: Robot, Q, points=None, frames=FRAMES, tol: float = C1_TOL, **kw) -> list[dict]:
     """The passive-candidate selections (C1 over the grid, Assumption 1 everywhere).
 
