@@ -14,7 +14,6 @@ import scipy.linalg as sla
 
 import control
 
-import kdm_sweep  # noqa: F401  (x64)
 from kdm_sweep.physics import admittance as adm
 from kdm_sweep.controllers import force as fc
 from kdm_sweep.controllers import joint_torque as jt

@@ -20,7 +20,6 @@ import control
 import jax
 import jax.numpy as jnp
 
-import kdm_sweep  # noqa: F401  (x64)
 from kdm_sweep.physics import environment as cl
 from kdm_sweep.controllers import force as fc
 

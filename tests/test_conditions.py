@@ -15,7 +15,6 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import kdm_sweep  # noqa: F401  (x64)
 from kdm_sweep.physics import conditions as cond
 
 from helpers import COMPONENTS, sel, spd

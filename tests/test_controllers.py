@@ -37,9 +37,7 @@ import jax
 import jax.numpy as jnp
 
 import kdm_sweep
-from kdm_sweep.physics import admittance as adm
 from kdm_sweep.physics import environment as cl
-from kdm_sweep.physics import passivity as pas
 from kdm_sweep.io.config import ConfigError
 from kdm_sweep.robots import MC2E
 from kdm_sweep.controllers import Point

@@ -29,10 +29,8 @@ import pytest
 import jax
 import jax.numpy as jnp
 
-import kdm_sweep  # noqa: F401  (x64)
 from kdm_sweep.apps import bench
 from kdm_sweep.physics import environment as cl
-from kdm_sweep.numerics import hurwitz as hz
 from kdm_sweep.io.config import selection_matrix
 from kdm_sweep.controllers import force as fc
 

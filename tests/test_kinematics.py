@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-import kdm_sweep  # noqa: F401  (x64)
 from kdm_sweep.physics import kinematics as kin
 
 from helpers import T_np, blockdiag2

@@ -22,7 +22,6 @@ import pytest
 
 import control
 
-import kdm_sweep  # noqa: F401  (x64)
 from kdm_sweep.physics import passivity as pas
 from kdm_sweep.controllers import force as fc
 from kdm_sweep.controllers import joint_torque as jt

@@ -16,7 +16,6 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import kdm_sweep  # noqa: F401  (x64)
 from kdm_sweep.robots import MC2E, DHRow, Link, OneDof, Serial
 
 from helpers import MC2E_JOINTS as MC2E_NAMES, Rx, Ry, Rz, T_np, blockdiag2, mc2e_J, mc2e_tool_R, mc2e_u, vee_np

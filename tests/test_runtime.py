@@ -55,7 +55,7 @@ def test_configure_sets_up_jax_and_refuses_what_it_cannot_change():
 def test_entry_points_configure_an_already_running_jax():
     """A notebook that used JAX first (one device, float32) can still run a sweep: the
     entry point keeps the devices and turns float64 on."""
-    out = _python(f"""
+    out = _python("""
         import jax, jax.numpy as jnp
         jnp.ones(3).sum().block_until_ready()  # JAX initialised, float32
         import kdm_sweep

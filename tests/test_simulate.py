@@ -22,7 +22,6 @@ from scipy.integrate import solve_ivp
 
 import jax.numpy as jnp
 
-import kdm_sweep  # noqa: F401  (x64)
 from kdm_sweep.physics import environment as cl
 from kdm_sweep.apps import simulate as sm
 from kdm_sweep.controllers import force as fc

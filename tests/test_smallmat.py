@@ -18,7 +18,6 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-import kdm_sweep  # noqa: F401  (x64)
 from kdm_sweep.numerics import smallmat as sm
 SEED = 20240
 EPS = np.finfo(np.float64).eps
@@ -184,7 +183,7 @@ def test_eigh_against_numpy(n):
     A = batch(cases)
     lam, W = EIGH(n, "cases")
     assert lam.shape == (len(cases), n) and W.shape == (len(cases), n, n)
-    assert lam.dtype == W.dtype == np.float64  # x64 (tests/conftest.py, kdm_sweep/__init__.py)
+    assert lam.dtype == W.dtype == np.float64  # x64 (kdm_sweep.configure in tests/conftest.py)
     scale = norm2(A)
     tol = c_eps(n)
     rec = norm2(A - np.einsum("bij,bj,bkj->bik", W, lam, W))

@@ -6,7 +6,6 @@ import pytest
 
 import jax.numpy as jnp
 
-from kdm_sweep.physics import passivity as pas
 from kdm_sweep.apps import validate as val
 from kdm_sweep.controllers import damping_velocity as dvc
 @pytest.mark.parametrize("prop", ["prop2", pytest.param("prop3", marks=pytest.mark.slow),  # prop3: ~55 s; CI runs

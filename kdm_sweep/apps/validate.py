@@ -26,7 +26,6 @@ import itertools
 import json
 from dataclasses import dataclass, field
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -213,7 +212,7 @@ def validate_prop2(n_inertias=8, n_gain=6, n=3, seed=0, probe_deltas=(1e-2, 1e-4
 # --------------------------------------------------------------------------- prop3
 def _random_jacobians(rng, n, count, zero_rows_fraction=0.5):
     """Random 6 x n Jacobians; a fraction has 6 - n zero rows (so one selection satisfies C1)."""
-    Js, labels = [], []
+    Js = []
     for i in range(count):
         J = rng.standard_normal((6, n))
         if i < zero_rows_fraction * count:

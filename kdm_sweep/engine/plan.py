@@ -19,7 +19,6 @@ import numpy as np
 
 from ..io.config import SweepConfig, parse_sweep, selection_matrix
 from ..io.result import Result, Variable
-from ..physics import environment as env
 from . import stages as st
 from .batching import GridKernel, chunk_bounds, eval_grid
 

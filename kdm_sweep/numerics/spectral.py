@@ -38,8 +38,6 @@ is not handled here (the callers keep the LAPACK path).
 
 from __future__ import annotations
 
-import itertools
-
 import jax
 import jax.numpy as jnp
 
