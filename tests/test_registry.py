@@ -336,3 +336,12 @@ def test_variants_are_objects_with_their_own_interface():
         assert issubclass(cls, Controller) and dataclasses.is_dataclass(cls)
     for cls in robots.REGISTRY.values():
         assert issubclass(cls, robots.Robot) and dataclasses.is_dataclass(cls)
+
+
+def test_kinds_with_the_same_fields_do_not_share_a_jit_cache_entry():
+    """Controllers are pytrees: passed to a jitted function, two kinds with the same (here
+    no) fields must get their own traces (a treedef without the class compared equal)."""
+    kinds = [controllers.Force(), controllers.Velocity(), controllers.JointTorque()]
+    assert len({jax.tree_util.tree_structure(k) for k in kinds}) == 3
+    name_len = jax.jit(lambda ctrl, x: x * len(ctrl.name))
+    assert [float(name_len(k, 1.0)) for k in kinds] == [len(k.name) for k in kinds]

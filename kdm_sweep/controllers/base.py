@@ -70,9 +70,22 @@ class Controller(abc.ABC):
         if "__dataclass_fields__" not in cls.__dict__:
             dataclasses.dataclass(frozen=True)(cls)
         fields = dataclasses.fields(cls)
-        jax.tree_util.register_dataclass(
-            cls, data_fields=[f.name for f in fields if not f.metadata.get("static", False)],
-            meta_fields=[f.name for f in fields if f.metadata.get("static", False)])
+        data = [f.name for f in fields if not f.metadata.get("static", False)]
+        meta = [f.name for f in fields if f.metadata.get("static", False)]
+
+        # The class is part of the static data: two kinds with the same (e.g. no) fields must
+        # not share a jit cache entry (jaxlib's treedefs of register_dataclass compare equal then).
+        def flatten(obj):
+            return [getattr(obj, n) for n in data], (type(obj), tuple(getattr(obj, n) for n in meta))
+
+        def unflatten(aux, children):
+            kind, values = aux
+            obj = object.__new__(kind)
+            for n, v in zip(data + meta, list(children) + list(values)):
+                object.__setattr__(obj, n, v)
+            return obj
+
+        jax.tree_util.register_pytree_node(cls, flatten, unflatten)
 
     # ---- sweep files ------------------------------------------------------
     @classmethod
