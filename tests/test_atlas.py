@@ -36,8 +36,10 @@ EXTRA_VARS = ("nu_worst", "lambda_min_worst", "lambda_max_worst", "worst_config"
               "p2_sigma_max", "p2_ratio", "p2_numeric", "p2_analytic",
               "finder_point", "finder_frame", "finder_selection", "finder_residual", "finder_found",
               "sim_tau_d", "sim_tau_meas", "sim_q", "sim_w_d", "sim_w_e", "sim_growth_rate",
-              "sim_saturation_time", "sim_max_force", "sim_alpha")
-EXTRA_COORDS = ("joint", "gain", "p2_case", "finder_row", "scenario", "model", "time", "sim_joint", "component")
+              "sim_saturation_time", "sim_max_force", "sim_alpha",
+              "sat_map_time", "sat_map_a_stable", "sat_map_fast", "sat_map_rate_b", "sat_map_rate_a")
+EXTRA_COORDS = ("joint", "gain", "p2_case", "finder_row", "scenario", "model", "time", "sim_joint", "component",
+                "sat_sampling", "sat_scale", "sat_stiffness")
 
 FULL_TITLES = [
     "Stability atlas: paper-mc2e",
@@ -49,6 +51,7 @@ FULL_TITLES = [
     "Prop. 2 gain plane",
     "Experiments 1–3 simulated (1/2)",
     "Experiments 1–3 simulated (2/2)",
+    "Time to saturation after the switch A → B (Experiment 2)",
     "Passive selections found",
 ]
 
@@ -192,6 +195,9 @@ def test_content_pages(full_atlas):
     for word in ("Experiment 1", "Experiment 2", "Experiment 3", "growth rate", "α =", "DIVERGES", "B at H",
                  "time t [s]", "desired", "nonlinear"):
         assert word in exp, word
+    sat = texts[FULL_TITLES[9]]
+    for word in ("continuous", "ZOH 1 ms", "A unstable", "PI-output scale c", "clamp stiffness"):
+        assert word in sat, word
     assert "near miss" in texts["Passive selections found"] or "found: S J = J" in texts["Passive selections found"]
 
 

@@ -206,3 +206,67 @@ def test_prop2_margin_closed_form_and_sign():
                 # with scalar gains, (24) is (21 a-d) exactly
                 I = np.eye(n)
                 assert bool(prop2_analytic(M, b * I, kp * I, ki * I)) == (side > 1)
+
+
+# ------------------------------------------------------------------ Prop. 5's exact condition
+def _H5_min_eig_np(M, B, Kp, Ki, a, omega):
+    """Oracle: λ_min of ω² H5(ω) = ω²C0 − jωN + C2 on a dense grid, C0, C2, N written out
+    here from the corrected (76) (README "Prop. 5")."""
+    Bp, Kpi = B + Kp, np.linalg.inv(Kp)
+    C0 = 2 * (1 + a) * Bp - a * (M @ Kpi @ Ki + Ki @ Kpi @ M)
+    C0 = 0.5 * (C0 + C0.T)
+    C2 = 2 * a * Ki @ Kpi @ Ki
+    N = a * (Ki @ Kpi @ Bp - Bp @ Kpi @ Ki)
+    return min(np.linalg.eigvalsh(w * w * C0 - 1j * w * N + C2)[0] / np.abs(w * w * C0 - 1j * w * N + C2).max()
+               for w in omega)
+
+
+prop5_exact = jax.jit(cond.prop5_exact)
+
+
+def test_prop5_exact_against_a_dense_grid_on_non_commuting_gains():
+    rng = np.random.default_rng(SEED + 5)
+    dense = np.logspace(-4, 4, 3000)
+    seen = set()
+    for _ in range(40):
+        M, B, Ki = spd(rng, 3) * rng.uniform(0.5, 3), spd(rng, 3) * rng.uniform(1, 30), spd(rng, 3) * rng.uniform(1, 40)
+        Kp, a = spd(rng, 3) + 0.3 * np.eye(3), rng.uniform(0.02, 0.5)
+        m = _H5_min_eig_np(M, B, Kp, Ki, a, dense)
+        if abs(m) < 1e-6:  # too close to the boundary for a grid to decide
+            continue
+        got = bool(prop5_exact(*(jnp.asarray(x) for x in (M, B, Kp, Ki)), a))
+        assert got == (m > 0), m
+        seen.add(got)
+    assert seen == {True, False}
+
+
+@pytest.mark.parametrize("side", [-1, 1])
+def test_prop5_margin_is_the_scalar_threshold_from_both_sides(side):
+    M = np.diag([1.0, 2.0, 0.5])
+    a, b, kp = 0.1, 20.0, 0.8
+    ki = (1 + a) * (b + kp) * kp / (a * 2.0) * (1 + side * 1e-4)  # just below (-1) or above (+1) the bound
+    I = np.eye(3)
+    margin = float(cond.prop5_margin(jnp.asarray(M), b, kp, ki, a))
+    assert np.sign(margin) == -side
+    assert bool(prop5_exact(jnp.asarray(M), b * jnp.eye(3), kp * jnp.eye(3), ki * jnp.eye(3), a)) == (side < 0)
+    assert (_H5_min_eig_np(M, b * I, kp * I, ki * I, a, np.logspace(-3, 5, 4000)) >= -1e-12) == (side < 0)
+
+
+def test_prop5_variables_of_a_sweep_agree_with_the_exact_verdict():
+    """Stored for damping_velocity with (50): prop5_exact = passive (the grid-free Property 1
+    of (47)), and prop5_margin >= 0 exactly there (scalar gains)."""
+    import kdm_sweep
+    from helpers import PAPER, shrink
+
+    text = PAPER.replace('kind = "force"', 'kind = "damping_velocity"\na = 0.05').split("[atlas]")[0]
+    text = shrink(text, theta1="[-0.3, 0.2]", theta2="[0.1]", ki="{ start = 50.0, stop = 1000.0, num = 9 }",
+                  components='[["fx", "fy", "fz", "mx", "my", "mz"]]',
+                  omega='{ start = 1e-3, stop = 1.0, num = 16, spacing = "log" }')
+    text = "\n".join(line for line in text.splitlines() if not line.startswith(("contact", "stiffness")))
+    res = kdm_sweep.run(text)
+    ex = res["prop5_exact"].values.astype(bool)
+    passive = res["passive"].isel(selection=0).values.astype(bool)
+    np.testing.assert_array_equal(ex, passive)
+    np.testing.assert_array_equal(ex, res["prop5_margin"].values >= 0)
+    assert ex.any() and not ex.all()
+    assert res["passive_grid"].values.min() == 1  # the grid stops at 1 rad/s: below every band

@@ -77,6 +77,7 @@ def test_local_cluster_runs_a_urdf_robot_from_the_clients_file(client, tmp_path,
     text = shrink((ROOT / "sweeps" / "mc2e_urdf.toml").read_text(), theta1="[-0.4, 0.5]", theta2="[0.2]",
                   contact="[0.0, -0.3]", omega='{ start = 1e-3, stop = 1e4, num = 16, spacing = "log" }')
     text = text[:text.index("[atlas]")].replace('urdf = "mc2e"', 'urdf = "robot/arm.urdf"')
+    text = text.replace('spacing = "log" }', 'spacing = "log" }\nexact = false', 1)  # exact stage: the test above
     from kdm_sweep.robots.urdf import shipped
 
     (tmp_path / "robot").mkdir()

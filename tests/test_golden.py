@@ -2,7 +2,9 @@
 variant, plus mc2e with n = 4 and a serial arm. Their expected values were recorded with
 kdm_sweep b320ab0, before the redesign into controller and robot objects; the redesign
 promised that no number moves: classes and verdicts identical, masks identical, floats
-to 1e-12 relative.
+to 1e-12 relative. Since the exact Property 1 test, the recorded grid quantities are the
+``_grid`` variables; the exact ones may only move towards the truth: the refined index
+at most the grid's, ``passive`` at most ``passive_grid``.
 
 Each sweep also draws the atlas's frequency curves (``[atlas] frequency_plots``), which
 come from the controller object's own admittance: for every registered kind, ν on the
@@ -24,6 +26,7 @@ IN_CI = {"force", "joint_torque", "velocity", "damping_force_eq40", "damping_vel
 NAMES = [p.stem if p.stem in IN_CI else pytest.param(p.stem, marks=pytest.mark.slow)
          for p in sorted(GOLDEN.glob("*.toml"))]
 _RESULTS: dict = {}
+GRID_NAMES = ("passivity_index", "passivity_omega", "passive")  # recorded before the exact test
 
 
 def _result(name):
@@ -42,9 +45,10 @@ def test_golden_values_have_not_moved(name):
     res = _result(name)
     expected = np.load(GOLDEN / f"{name}.npz")
     names = [k for k in expected.files if not k.endswith("__mask")]
-    assert names and set(names) <= set(res.variables)
+    grid = {k: k + "_grid" for k in GRID_NAMES if k + "_grid" in res.variables}
+    assert names and {grid.get(k, k) for k in names} <= set(res.variables)
     for k in names:
-        v, exp = res.variables[k], expected[k]
+        v, exp = res.variables[grid.get(k, k)], expected[k]
         assert v.data.shape == exp.shape, k
         defined = np.ones(exp.shape, bool)
         if f"{k}__mask" in expected.files:
@@ -58,9 +62,27 @@ def test_golden_values_have_not_moved(name):
 
 
 @pytest.mark.parametrize("name", NAMES)
+def test_exact_verdict_only_moves_towards_the_truth(name):
+    """The refined index is at most the grid minimum, ``passive`` implies ``passive_grid``,
+    and on these sweeps the exact test decided every point the grid calls passive (2 of
+    384 grid-non-passive points of ``damping_velocity_selection`` have a singular Φ_R(σ))."""
+    res = _result(name)
+    v = res.variables
+    if "passivity_index_grid" not in v:
+        pytest.skip("no passivity")
+    d = ~v["passive"].mask
+    assert d.any()
+    np.testing.assert_array_equal(v["passive"].mask, v["passive_grid"].mask)
+    assert np.all(v["passivity_index"].data[d] <= v["passivity_index_grid"].data[d] + 1e-15)
+    assert np.all(v["passive"].data[d] <= v["passive_grid"].data[d])
+    assert np.all(v["passive_certified"].data[d & (v["passive_grid"].data == 1)] == 1)
+    assert np.mean(v["passive_certified"].data[d]) > 0.99
+
+
+@pytest.mark.parametrize("name", NAMES)
 def test_frequency_page_minimum_is_the_stored_index(name):
     res = _result(name)
-    idx = res.variables["passivity_index"]
+    idx = res.variables["passivity_index_grid"]
     nu = res.variables["nu_worst"]
     sel = list(idx.dims).index("selection")
     checked = 0

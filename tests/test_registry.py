@@ -105,6 +105,10 @@ class ToyDamper(Controller):
         return (jnp.linalg.eigvals(-jnp.linalg.solve(p.M, self._Bc(p))), jnp.zeros((6, 6)),
                 p.J @ jnp.linalg.solve(p.M, p.J.T))
 
+    def realisation(self, p):  # x = q̇: M q̈ = -Bc q̇ + Jᵀ u, v = J q̇
+        Minv = jnp.linalg.inv(p.M)
+        return -Minv @ self._Bc(p), Minv @ p.J.T, p.J
+
     def state_matrix(self, p, r, K_e, D_e):
         n = p.M.shape[0]
         _, _, Ga, GaD = env.contact_terms(p.J, r, K_e, D_e)

@@ -155,8 +155,9 @@ def _lowered_lapack_calls(plan, stage):
 
     kin_stage = plan.stage("kinematics")
     kin = [np.asarray(x) for x in jax.jit(jax.vmap(kin_stage.kernel))(plan.Q[:2])]
+    prior = (np.zeros(2), np.ones(2), np.ones(2, bool)) if stage.prior else None  # the grid verdict's types
     args = [jax.tree_util.tree_map(lambda a: np.asarray(a)[np.arange(2) % len(a)], g)
-            for g in plan.groups(stage, kin)]
+            for g in plan.groups(stage, kin, prior)]
     text = jax.jit(jax.vmap(stage.kernel)).lower(*args).as_text()
     return sorted(set(re.findall(r"lapack_\w+", text)))
 
@@ -167,7 +168,7 @@ def test_stages_declared_lapack_free_have_no_lapack_call(kind):
     own stages) decides whether it is sharded over several host devices (batched LAPACK
     on several devices at once can deadlock, docs/notes.md): check it against the
     compiled program. The force controller, the tool's main case, must be LAPACK-free
-    in every stage."""
+    in every stage but the exact passivity test (the eigenvalues of Φ's zeros)."""
     plan = _plan_for(kind)
     for stage in plan.stages:
         calls = _lowered_lapack_calls(plan, stage)
@@ -176,7 +177,7 @@ def test_stages_declared_lapack_free_have_no_lapack_call(kind):
         else:
             assert calls, (kind, stage.name)  # the declaration is not needlessly conservative
     if kind == "force":
-        assert all(s.lapack_free for s in plan.stages)
+        assert all(s.lapack_free for s in plan.stages if s.name != "passivity_exact")
 
 
 def test_keep_selects_exactly_the_points_where_assumption1_holds():

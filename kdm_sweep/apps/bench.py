@@ -4,6 +4,10 @@ one process.
 - W1: ``passivity_index`` of ``force`` control, mc2e (θ1, θ2, d4), constant
   M = diag(1, 1, 3), B = 50 I, Kp = 0.6 I, Ki = I, tip/base, 16 × 16 × 4 configurations,
   all 21 selections, 128 log-spaced ω in [1e-2, 1e3]: 2,752,512 Hermitian 6×6 evaluations.
+- W1 exact: Property 1 decided without the grid and the index refined
+  (:mod:`kdm_sweep.physics.exact_passivity`) at every W1 point, as the sweep's
+  ``passivity_exact`` stage runs it after the grid stage: its cost per point beside the
+  grid test's, and its verdicts against python-control's ``ispassive`` (an LMI).
 - W2: the configurations thinned to 256, all 21 selections, 16 contacts in [0, 0.35] m,
   stiffness {1e3, 1e4}: 172,032 closed-loop 9×9 spectral abscissae.
 
@@ -35,7 +39,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..controllers.force import force_abscissa_class, force_nu_fast, force_nu_reference
+from ..controllers.base import Point
+from ..controllers.force import Force, force_abscissa_class, force_nu_fast, force_nu_reference
 from ..engine.batching import GridKernel, eval_grid
 from ..engine.plan import LANES_PER_DEVICE
 from ..io.config import all_selections, selection_matrix
@@ -109,6 +114,25 @@ def kdm_w1(w, J, lanes=None):
     batch = gk.devices * max(1, (lanes or LANES_PER_DEVICE) // len(om))
     (idx,), t, t_first = _timed(gk, gk.put([J, w["S"]]), len(J) * Ns, batch)
     return idx.reshape(len(J), Ns), t, t_first, batch
+
+
+def kdm_w1_exact(w, J):
+    """The sweep's two passivity stages on W1's points: the grid verdict (fast path,
+    ``eigvalsh`` fallback; sharded) and the exact test from it (LAPACK, one device).
+    Returns ``(grid outputs, exact outputs, grid s, exact s)``."""
+    M, B, Kp, Ki = (jnp.asarray(w[k]) for k in ("M", "B", "Kp", "Ki"))
+    om = jnp.asarray(w["omega"])
+    ctrl = Force()
+    pt = lambda J_, S: Point(J_, M, Kp, Ki, B, S)  # noqa: E731
+    Ns = len(w["S"])
+    total = len(J) * Ns
+    gk = GridKernel(lambda J_, S: ctrl.passivity(pt(J_, S), om), (len(J), Ns),
+                    lambda J_, S: ctrl.passivity_reference(pt(J_, S), om), shard=True)
+    grid, t_grid, _ = _timed(gk, gk.put([J, w["S"]]), total, gk.devices * max(1, LANES_PER_DEVICE // len(om)))
+    ek = GridKernel(lambda J_, S, g: ctrl.passivity_exact(pt(J_, S), om, g), (len(J), Ns),
+                    lambda J_, S, g: ctrl.passivity_exact(pt(J_, S), om, g, fast=False)[:4], shard=False)
+    exact, t_exact, _ = _timed(ek, ek.put([J, w["S"], tuple(grid)]), total, 512)
+    return grid, exact, t_grid, t_exact
 
 
 def kdm_w2(w, J, r, chunk=None):
@@ -192,7 +216,7 @@ def control_w1(w, J, idx_points):
     M, B, Kp, Ki = w["M"], w["B"], w["Kp"], w["Ki"]
     n = 3
     Minv = np.linalg.inv(M)
-    out, t_fr, t_isp, n_isp = [], 0.0, 0.0, 0
+    out, t_fr, t_isp, n_isp, isp = [], 0.0, 0.0, 0, []
     for c, s in idx_points:
         S = w["S"][s]
         Jc = J[c]
@@ -212,12 +236,12 @@ def control_w1(w, J, idx_points):
         if n_isp < 5:
             t0 = time.perf_counter()
             try:
-                control.ispassive(sys)
+                isp.append((c, s, bool(control.ispassive(sys))))
             except Exception:  # noqa: BLE001 - cvxopt may call the integrator case ill-posed
                 pass
             t_isp += time.perf_counter() - t0
             n_isp += 1
-    return np.array(out), t_fr, t_isp / max(n_isp, 1)
+    return np.array(out), t_fr, t_isp / max(n_isp, 1), isp
 
 
 def matmul_rate(n=1024, reps=3):
@@ -243,7 +267,10 @@ def run_bench(reduced=False, scale=1, control_points=48):
     idx_n, t_n1 = numpy_w1(w, J)
     rng = np.random.default_rng(0)
     pts = [(int(rng.integers(len(J))), int(rng.integers(len(w["S"])))) for _ in range(control_points)]
-    idx_c, t_c1, t_isp = control_w1(w, J, pts)
+    idx_c, t_c1, t_isp, isp = control_w1(w, J, pts)
+    pgrid, exact, t_grid, t_exact = kdm_w1_exact(w, J)
+    Ns = len(w["S"])
+    ex_passive = np.asarray(exact[2]).reshape(len(J), Ns)
     a_k, c_k, t_k2, t_first2, grid, batch2 = kdm_w2(w, J2, r2)
     a_n, c_n, t_n2 = numpy_w2(w, J2, r2, grid)
     rate = matmul_rate()
@@ -260,6 +287,14 @@ def run_bench(reduced=False, scale=1, control_points=48):
                "max_abs_diff_numpy": float(np.abs(idx_k - idx_n).max()),
                "max_abs_diff_control": float(max(abs(idx_k[c, s] - v) for (c, s), v in zip(pts, idx_c))),
                "gflops": evals1 / t_k1 * FLOPS_W1 / 1e9},
+        "W1_exact": {"points": int(len(J) * Ns), "grid_s_per_point": t_grid / (len(J) * Ns),
+                     "exact_s_per_point": t_exact / (len(J) * Ns), "exact_over_grid": t_exact / t_grid,
+                     "exact_over_ispassive": (t_exact / (len(J) * Ns)) / t_isp if t_isp > 0 else None,
+                     "certified_fraction": float(np.mean(exact[3])),
+                     "passive": int(np.sum(exact[2])), "passive_grid": int(np.sum(pgrid[2])),
+                     "max_index_drop": float(np.max(np.asarray(pgrid[0]) - np.asarray(exact[0]))),
+                     "ispassive_checked": len(isp),
+                     "ispassive_agree": bool(all(bool(ex_passive[c, s]) == v for c, s, v in isp))},
         "W2": {"systems": sys2, "kdm_systems_per_s": sys2 / t_k2, "numpy_systems_per_s": sys2 / t_n2,
                "ratio_vs_numpy": t_n2 / t_k2, "jit_compile_s": max(t_first2 - t_k2 * batch2 / sys2, 0.0),
                "classes_identical": bool(np.array_equal(c_k.astype(int), c_n.astype(int))),
@@ -272,12 +307,12 @@ def run_bench(reduced=False, scale=1, control_points=48):
     res["W1"]["fraction_of_matmul_rate"] = res["W1"]["gflops"] / res["matmul_gflops"]
     res["W2"]["fraction_of_matmul_rate"] = res["W2"]["gflops"] / res["matmul_gflops"]
     res["agree"] = res["W1"]["max_abs_diff_numpy"] <= 1e-9 and res["W1"]["max_abs_diff_control"] <= 1e-9 \
-        and res["W2"]["classes_identical"]
+        and res["W2"]["classes_identical"] and res["W1_exact"]["ispassive_agree"]
     return res
 
 
 def format_bench(res) -> str:
-    w1, w2 = res["W1"], res["W2"]
+    w1, w2, we = res["W1"], res["W2"], res["W1_exact"]
     rows = [
         f"kdm-sweep bench ({res['workload']}, {res['device']}; float64 matmul {res['matmul_gflops']:.0f} GFLOP/s)",
         f"W1 passivity: {w1['evaluations']:,} Hermitian 6x6 evaluations -> {w1['values']:,} values",
@@ -287,6 +322,12 @@ def format_bench(res) -> str:
         f"  python-control     {w1['control_evals_per_s'] / 1e6:8.3f} M eval/s   ratio {w1['ratio_vs_control']:.1f}x; "
         f"ispassive {1e3 * w1['ispassive_s_per_system']:.1f} ms/system",
         f"  agreement: max|Δ index| NumPy {w1['max_abs_diff_numpy']:.2e}, python-control {w1['max_abs_diff_control']:.2e}",
+        f"W1 exact Property 1 (grid-free) at {we['points']:,} points: {1e6 * we['exact_s_per_point']:.0f} us/point "
+        f"against the grid test's {1e6 * we['grid_s_per_point']:.1f} us/point ({we['exact_over_grid']:.1f}x); "
+        f"ispassive {1e3 * w1['ispassive_s_per_system']:.1f} ms/system",
+        f"  passive {we['passive']:,} (grid {we['passive_grid']:,}), certified {100 * we['certified_fraction']:.2f} %, "
+        f"index lowered by <= {we['max_index_drop']:.1e}; agrees with ispassive on {we['ispassive_checked']}: "
+        f"{we['ispassive_agree']}",
         f"W2 stability: {w2['systems']:,} closed-loop 9x9 spectral abscissae",
         f"  kdm_sweep          {w2['kdm_systems_per_s'] / 1e3:8.1f} k sys/s    {w2['gflops']:.2f} GFLOP/s; "
         f"JIT {w2['jit_compile_s']:.2f} s",

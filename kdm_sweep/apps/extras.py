@@ -28,9 +28,11 @@ STR = object
 
 
 def frequency_curves(plan: Plan, res: Result):
-    """``nu_worst``, ``lambda_min_worst``, ``lambda_max_worst`` over (selection, omega)."""
+    """``nu_worst``, ``lambda_min_worst``, ``lambda_max_worst`` over (selection, omega): ν on
+    the sweep's grid at the point of the lowest grid index (``passivity_index_grid``
+    where the exact test ran), so the curve's minimum is that stored index."""
     cfg = plan.cfg
-    v = res.variables["passivity_index"]
+    v = res.variables.get("passivity_index_grid", res.variables["passivity_index"])
     idx = np.where(v.mask, np.inf, v.data)
     Ns = len(plan.S)
     joint_names = [j for j, _ in cfg.joint_axes]
@@ -118,8 +120,11 @@ def finder_table(cfg):
 
 
 def experiments(cfg):
-    """Experiments 1-3 (§VII-B) of the paper, linearised and nonlinear loops."""
-    from .simulate import simulate_experiments
+    """Experiments 1-3 (§VII-B) of the paper, linearised and nonlinear loops; and the map of
+    the time from the switch A -> B to saturation (Exp. 2 protocol) over the PI-output
+    scale c × k_t, in continuous time and with 1 ms ZOH sampling + one sample of delay
+    (:func:`kdm_sweep.apps.simulate.saturation_map`)."""
+    from .simulate import MAP_SAMPLE_TIME, saturation_map, saturation_map_variables, simulate_experiments
 
     robot = cfg.robot.paper_experiments()
     k = float(cfg.stiffness[0]) if cfg.stiffness is not None else 1000.0
@@ -148,6 +153,14 @@ def experiments(cfg):
     if "alpha" in out:
         variables["sim_alpha"] = V(("scenario",), np.asarray(out["alpha"]), {"units": "1/s", "long_name": "linear spectral abscissa"})
     attrs = {f"sim_{k}": (np.asarray(v) if isinstance(v, list) else v) for k, v in out["params"].items()}
+
+    # the saturation map: continuous time, and sampled (1 ms ZOH, one sample of delay)
+    maps = [saturation_map(robot=robot, sample_time=0.0, delay=False),
+            saturation_map(robot=robot, sample_time=MAP_SAMPLE_TIME, delay=True)]
+    c2, v2, a2 = saturation_map_variables(maps)
+    coords.update(c2)
+    variables.update(v2)
+    attrs.update(a2)
     return coords, variables, attrs
 
 

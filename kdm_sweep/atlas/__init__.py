@@ -77,7 +77,12 @@ left out (never an error):
    title gives the growth rate of each model, the linear spectral abscissa α and
    the verdict (B at H diverges), and the saturation time where the command
    reaches ±τ_max.
-8. **Passive selections found** (``finder_*``): the finder's table, the rows that
+8. **Time to saturation after the switch A → B** (``sat_map_*``, Experiment 2's
+   protocol): one heat map per sampling setting over the PI-output scale c × the
+   clamp stiffness k_t, the time written in each cell; cells that do not saturate
+   within the horizon hatched (with B's growth rate), cells where A is unstable
+   crossed, and the region that saturates within 0.2 s with A stable outlined.
+9. **Passive selections found** (``finder_*``): the finder's table, the rows that
    satisfy ``S J = J`` at every grid configuration first, then the best near
    misses, by residual (each distinct near miss once, as stored). Where no row is
    found, one sentence says so for the robot's n: either no S ≠ I of n components

@@ -9,13 +9,19 @@ grid point (:class:`Point`):
 - :meth:`~Controller.closed_forms`: Property 1's closed forms, i.e. the finite poles
   other than ``s = 0``, the residue at ``s = 0`` and the first Markov parameter
   ``lim s Y(s)`` (SPEC §4);
-- :meth:`~Controller.passivity`: ``(index, ω at the min, passive, verified)`` with its
-  certified fast path where it has one, and :meth:`~Controller.passivity_reference`,
-  the ``eigvalsh`` route the engine recomputes unverified points with;
+- :meth:`~Controller.passivity`: ``(index, ω at the min, passive, verified)`` on the
+  sweep's ω grid, with its certified fast path where it has one, and
+  :meth:`~Controller.passivity_reference`, the ``eigvalsh`` route the engine recomputes
+  unverified points with;
+- :meth:`~Controller.realisation`: ``(A, Bm, C)`` with ``Y(s) = C (sI - A)⁻¹ Bm``, from
+  which :meth:`~Controller.passivity_exact` decides Property 1 without a grid and
+  refines the index between grid points (:mod:`kdm_sweep.physics.exact_passivity`);
 - :meth:`~Controller.state_matrix` and :meth:`~Controller.closed_loop` with the
   environment of SPEC §5 (docs/derivations.md);
 - :meth:`~Controller.lapack_free`: which stages compile without LAPACK calls (the
   engine shards those over several host devices; tests check it against the HLO);
+- :meth:`~Controller.gain_conditions`: analytic conditions of its own stored over
+  configuration × gains (e.g. Prop. 5's exact condition for ``damping_velocity``);
 - its sweep-file keys (:meth:`~Controller.from_table`) and an :meth:`~Controller.example`
   parameter set for the generic tests.
 
@@ -32,9 +38,10 @@ import jax
 import jax.numpy as jnp
 
 from ..physics import environment as env
+from ..physics import exact_passivity as exact
 from ..physics import passivity as pas
 
-__all__ = ["Controller", "Point", "STAGES"]
+__all__ = ["Controller", "Point", "Condition", "STAGES"]
 
 STAGES = ("passivity", "closed_loop")  # the stages whose kernels a controller supplies
 
@@ -49,6 +56,16 @@ class Point(NamedTuple):
     Ki: jax.Array
     B: jax.Array
     S: jax.Array
+
+
+class Condition(NamedTuple):
+    """A kind's own stored condition over configuration × gains: ``fn(M, g)`` with the
+    inertia ``M`` and the gain point ``g = (kp, ki, b)`` (scalars), one value per point."""
+
+    name: str
+    dtype: str  # "i1" (a flag) or "f8"
+    long_name: str
+    fn: object
 
 
 class Controller(abc.ABC):
@@ -126,6 +143,28 @@ class Controller(abc.ABC):
         Where ``verified`` is False the engine uses :meth:`passivity_reference`. Default:
         the reference itself, always verified."""
         return (*self.passivity_reference(p, omega), jnp.asarray(True))
+
+    @abc.abstractmethod
+    def realisation(self, p: Point):
+        """``(A, Bm, C)``: ``Y(s) = C (sI - A)⁻¹ Bm`` (strictly proper; see
+        :func:`kdm_sweep.physics.admittance.pi_realisation`)."""
+
+    def nu_function(self, p: Point, fast: bool = True):
+        """``ω -> (ν(ω), verified)`` at one ω. Default: ``eigvalsh`` (always verified); a
+        kind with a certified fast path returns it for ``fast``."""
+        return exact.reference_nu(lambda s: self.admittance(s, p))
+
+    def passivity_exact(self, p: Point, omega, grid, fast: bool = True):
+        """``(passivity_index, passivity_omega, passive, certified, verified)``: Property 1
+        decided without a grid, the index refined over ``[ω_1, ω_W]``; ``grid`` is this
+        point's :meth:`passivity` verdict ``(index, ω, passive)`` (SPEC §4). Where
+        ``verified`` is False, recompute with ``fast=False``."""
+        return exact.exact_verdict(self.nu_function(p, fast), self.realisation(p), self.closed_forms(p),
+                                   omega, grid, self.tol)
+
+    def gain_conditions(self) -> tuple[Condition, ...]:
+        """The kind's own conditions stored over configuration × gains. Default: none."""
+        return ()
 
     # ---- the closed loop with the environment (SPEC §5) ----------------------
     @abc.abstractmethod

@@ -26,7 +26,7 @@ import jax.numpy as jnp
 from ..io import keys as K
 from ..physics import environment as env
 from ..physics import passivity as pas
-from ..physics.admittance import quadratic_poles
+from ..physics.admittance import pi_realisation, quadratic_poles
 from .base import Controller, Point
 from .joint_torque import joint_torque_admittance
 
@@ -128,6 +128,13 @@ class DampingForce(Controller):
 
     def closed_forms(self, p: Point):
         return damping_force_closed_forms(p.J, p.M, p.B, p.Kp, p.Ki, self.damping_matrix(p))
+
+    def realisation(self, p: Point):
+        """Inner loop (19) on ``τ = Jᵀ u - P q̇``: ``M q̈ = -(B + K'P) q̇ + Ki z + K' Jᵀ u``,
+        ``ż = Jᵀ u - P q̇``, ``v = J q̇``, ``K' = I + Kp`` (38)."""
+        P = self.damping_matrix(p)
+        Kq = jnp.eye(p.M.shape[0]) + p.Kp
+        return pi_realisation(p.M, p.B + Kq @ P, p.Ki, P, Kq @ p.J.T, p.J.T, p.J)
 
     def state_matrix(self, p: Point, r, K_e, D_e):
         return damping_force_state_matrix(p.J, p.M, p.B, p.Kp, p.Ki, self.damping_matrix(p), r, K_e, D_e)

@@ -25,10 +25,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..io import keys as K
+from ..physics import conditions as cond
 from ..physics import environment as env
 from ..physics import passivity as pas
-from ..physics.admittance import pi_compensator
-from .base import Controller, Point
+from ..physics.admittance import pi_compensator, pi_realisation
+from .base import Condition, Controller, Point
 from .velocity import velocity_poles
 
 __all__ = ["DampingVelocity", "damping_velocity_admittance", "damping_velocity_markov", "inverse_damping_eq48",
@@ -117,11 +118,32 @@ class DampingVelocity(Controller):
         A = jnp.asarray(self.A) if self.A is not None else self.a * jnp.linalg.inv(p.Kp)  # (48), (50)
         return inverse_damping_eq48(p.J, A)
 
+    def gain_conditions(self):
+        """With (50) (``A = a Kp⁻¹``): ``prop5_exact`` (the exact condition) and
+        ``prop5_margin`` (its scalar-gain form, the analogue of (24))."""
+        if self.inverse_damping != "eq48" or self.A is not None:
+            return ()
+        a = self.a
+
+        def exact(M, g):
+            n = M.shape[0]
+            return cond.prop5_exact(M, g[2] * jnp.eye(n), g[0] * jnp.eye(n), g[1] * jnp.eye(n), a)
+
+        return (Condition("prop5_exact", "i1", "omega^2 C0 - j omega N + C2 >= 0 for all omega (Prop. 5, exact)", exact),
+                Condition("prop5_margin", "f8", "(1+a)(b+kp)kp/(a sigma_max(M)) - ki (Prop. 5, scalar gains)",
+                          lambda M, g: cond.prop5_margin(M, g[2], g[0], g[1], a)))
+
     def admittance(self, s, p: Point):
         return damping_velocity_admittance(s, p.J, p.M, p.B, p.Kp, p.Ki, self.inverse_damping_matrix(p))
 
     def closed_forms(self, p: Point):
         return damping_velocity_closed_forms(p.J, p.M, p.B, p.Kp, p.Ki, self.inverse_damping_matrix(p))
+
+    def realisation(self, p: Point):
+        """``ε = W u - q̇``: ``M q̈ = -(B + Kp) q̇ + Ki z + (Jᵀ + Kp W) u``, ``ż = W u - q̇``,
+        ``v = J q̇`` (47)."""
+        W = self.inverse_damping_matrix(p)
+        return pi_realisation(p.M, p.B + p.Kp, p.Ki, jnp.eye(p.M.shape[0]), p.J.T + p.Kp @ W, W, p.J)
 
     def state_matrix(self, p: Point, r, K_e, D_e):
         return damping_velocity_state_matrix(p.J, p.M, p.B, p.Kp, p.Ki, self.inverse_damping_matrix(p),

@@ -36,7 +36,7 @@ import jax.numpy as jnp
 from ..numerics import hurwitz, smallmat, spectral
 from ..physics import environment as env
 from ..physics import passivity as pas
-from ..physics.admittance import pi_compensator
+from ..physics.admittance import pi_compensator, pi_realisation
 from .base import Controller, Point
 
 __all__ = ["Force", "force_admittance", "force_residue0", "force_markov", "force_modal_factors",
@@ -240,6 +240,22 @@ class Force(Controller):
 
     def closed_forms(self, p: Point):
         return modal_closed_forms(force_modal_factors(p.J, p.M, p.B, p.Kp, p.Ki, p.S))
+
+    def realisation(self, p: Point):
+        """``x = [q̇; z]``, ``M q̈ = -B q̇ + Ki z + (Jᵀ + Kp Jᵀ S) u``, ``ż = Jᵀ S u``, ``v = J q̇`` (32)."""
+        JtS = p.J.T @ p.S
+        return pi_realisation(p.M, p.B, p.Ki, jnp.zeros_like(p.M), p.J.T + p.Kp @ JtS, JtS, p.J)
+
+    def nu_function(self, p: Point, fast: bool = True):
+        """The structured, certified ν of :mod:`kdm_sweep.numerics.spectral` (n <= 3)."""
+        if not fast or p.J.shape[1] > spectral.MAX_N:
+            return super().nu_function(p, fast)
+        blocks = spectral.force_block_factors(force_modal_factors(p.J, p.M, p.B, p.Kp, p.Ki, p.S), p.J)
+
+        def nu(w):
+            v, ok = spectral.force_nu_checked(blocks, w[None])
+            return v[0], ok[0]
+        return nu
 
     def passivity(self, p: Point, omega):
         return force_passivity_fast(p.J, p.M, p.B, p.Kp, p.Ki, p.S, omega, self.tol)

@@ -20,7 +20,7 @@ import jax.numpy as jnp
 
 from ..numerics import smallmat
 from ..physics import passivity as pas
-from ..physics.admittance import pi_compensator
+from ..physics.admittance import pi_compensator, pi_realisation
 from .base import Controller, Point
 from .force import (force_abscissa_class, force_hermitian_modal, force_modal_factors, force_state_matrix,
                     modal_closed_forms)
@@ -98,6 +98,11 @@ class JointTorque(Controller):
 
     def closed_forms(self, p: Point):
         return joint_torque_closed_forms(p.M, p.B, p.Kp, p.Ki)
+
+    def realisation(self, p: Point):
+        """``M q̈ = -B q̇ + Ki z + (I + Kp) u``, ``ż = u``, output ``q̇`` (20), ``u = -τ_e``."""
+        I = jnp.eye(p.M.shape[0])
+        return pi_realisation(p.M, p.B, p.Ki, jnp.zeros_like(p.M), I + p.Kp, I, I)
 
     def state_matrix(self, p: Point, r, K_e, D_e):
         return force_state_matrix(p.J, p.M, p.B, p.Kp, p.Ki, jnp.eye(6), r, K_e, D_e)

@@ -20,7 +20,7 @@ import jax.numpy as jnp
 
 from ..physics import environment as env
 from ..physics import passivity as pas
-from ..physics.admittance import quadratic_poles
+from ..physics.admittance import pi_realisation, quadratic_poles
 from .base import Controller, Point
 
 __all__ = ["Velocity", "velocity_admittance", "velocity_poles", "velocity_markov", "velocity_state_matrix",
@@ -73,6 +73,11 @@ class Velocity(Controller):
 
     def closed_forms(self, p: Point):
         return velocity_closed_forms(p.J, p.M, p.B, p.Kp, p.Ki)
+
+    def realisation(self, p: Point):
+        """``ε = -q̇``: ``M q̈ = -(B + Kp) q̇ + Ki z + Jᵀ u``, ``ż = -q̇``, ``v = J q̇`` (16)."""
+        n = p.M.shape[0]
+        return pi_realisation(p.M, p.B + p.Kp, p.Ki, jnp.eye(n), p.J.T, jnp.zeros((n, 6)), p.J)
 
     def state_matrix(self, p: Point, r, K_e, D_e):
         return velocity_state_matrix(p.J, p.M, p.B, p.Kp, p.Ki, r, K_e, D_e)

@@ -55,7 +55,8 @@ def _put(v, idx, r):
 
 class GridKernel:
     """``jit(vmap(kernel))`` over flat grid indices of the product of groups of ``sizes``
-    (see the module docstring). ``shard``: split the index axis over the local devices
+    (see the module docstring); groups given after those ``len(sizes)`` are per point
+    (leading axis: the flat index), e.g. an earlier stage's outputs. ``shard``: split the index axis over the local devices
     (LAPACK-free kernels only). ``fallback``: recomputes the points whose last output
     (a "verified" flag) is False; it returns the other outputs, without the flag.
 
@@ -65,11 +66,14 @@ class GridKernel:
 
     def __init__(self, kernel: Callable, sizes, fallback: Callable | None = None, shard: bool = True):
         self.sizes = tuple(int(n) for n in sizes)
+        ng = len(self.sizes)
 
         def at(point_kernel):
-            def f(groups, i):
+            def f(groups, i):  # groups past the grid's are indexed by the flat index itself
                 multi = jnp.unravel_index(i, self.sizes)
-                return point_kernel(*[jax.tree_util.tree_map(lambda a, m=m: a[m], g) for g, m in zip(groups, multi)])
+                args = [jax.tree_util.tree_map(lambda a, m=m: a[m], g) for g, m in zip(groups[:ng], multi)]
+                args += [jax.tree_util.tree_map(lambda a: a[i], g) for g in groups[ng:]]
+                return point_kernel(*args)
             return jax.vmap(f, in_axes=(None, 0))
 
         devices = jax.local_devices()

@@ -36,12 +36,14 @@ def _grid(arrays):
 
 
 class StageInputs:
-    """What a stage's chunks read from earlier stages: the kinematics outputs and
-    Assumption 1 over (configuration, selection) (None before the conditions stage)."""
+    """What a stage's chunks read from earlier stages: the kinematics outputs, Assumption 1
+    over (configuration, selection) (None before the conditions stage) and, for a stage
+    with a ``prior``, that stage's outputs per point (flat)."""
 
-    def __init__(self, kin, defined=None):
+    def __init__(self, kin, defined=None, prior=None):
         self.kin = st.Kinematics(*kin)
         self.defined = defined
+        self.prior = None if prior is None else tuple(np.asarray(o).reshape(-1) for o in prior)
 
 
 class Plan:
@@ -63,8 +65,12 @@ class Plan:
         self.contacts = cfg.contact if cfg.contact is not None else np.zeros(1)
         self.K = np.asarray(cfg.stiffness) if cfg.stiffness is not None else np.ones(1)
         self.stages = [st.kinematics(cfg, self.contacts), st.conditions(), st.prop2(self.omega)]
+        if (own := st.kind_conditions(cfg)) is not None:
+            self.stages.append(own)
         if cfg.has_passivity:
             self.stages.append(st.passivity(cfg, self.omega))
+            if cfg.exact_passivity:
+                self.stages.append(st.passivity_exact(cfg, self.omega))
         if cfg.has_closed_loop:
             self.stages.append(st.closed_loop(cfg))
         self._by_name = {s.name: s for s in self.stages}
@@ -93,10 +99,16 @@ class Plan:
         return {"q": lambda: self.Q, "config": lambda: kin, "gains": lambda: self.G, "selection": lambda: self.S,
                 "contact": lambda: np.arange(len(self.contacts)), "stiffness": lambda: self.K}[axis]()
 
-    def groups(self, stage: st.Stage, kin=None):
-        """Host arrays of the axis groups of a stage (``kin``: the kinematics outputs)."""
+    def groups(self, stage: st.Stage, kin=None, prior=None):
+        """Host arrays of the axis groups of a stage (``kin``: the kinematics outputs), then
+        its ``prior`` stage's outputs per point."""
         kin = st.Kinematics(*kin) if kin is not None else None
-        return [self._group(a, kin) for a in stage.axes]
+        out = [self._group(a, kin) for a in stage.axes]
+        if stage.prior is not None:
+            if prior is None:
+                raise ValueError(f"stage {stage.name} needs the outputs of {stage.prior}")
+            out.append(tuple(prior))
+        return out
 
     def sizes(self, stage: st.Stage) -> tuple[int, ...]:
         return tuple(math.prod(self.shape(a)) for a in stage.axes)
@@ -160,11 +172,11 @@ class Plan:
         stage = self.stage(stage) if isinstance(stage, str) else stage
         chunk, bounds = self.bounds(stage)
         start, stop = bounds[k]
-        kin, defined = (inputs.kin, inputs.defined) if inputs is not None else (None, None)
+        kin, defined, prior = (inputs.kin, inputs.defined, inputs.prior) if inputs is not None else (None,) * 3
         gk = self.jitted(stage)
         key = (stage.name, id(inputs))
         if self._placed.get(stage.name, (None,))[0] != key:  # groups to the device once per stage
-            self._placed[stage.name] = (key, gk.put(self.groups(stage, kin)), inputs)
+            self._placed[stage.name] = (key, gk.put(self.groups(stage, kin, prior)), inputs)
         ndev = jax.local_device_count()
         batch = -(-(self.batch(stage) or chunk) // ndev) * ndev
         return eval_grid(gk, self._placed[stage.name][1], start, stop, batch, self.keep(stage, defined))

@@ -5,13 +5,16 @@ Each quantity is computed only over the axes it depends on (SPEC §8):
 ==========================  ==============================================
 configuration               J, M, expression point, contact offsets r, rank J
 configuration × selection   assumption1, c1_holds, c1_residual
-configuration × gains       prop2_analytic, prop2_numeric, prop2_margin
-conf × gains × selection    passivity_index, passivity_omega, passive
+configuration × gains       prop2_analytic, prop2_numeric, prop2_margin; the kind's own
+                            (damping_velocity with (50): prop5_exact, prop5_margin)
+conf × gains × selection    passivity_index_grid, passivity_omega_grid, passive_grid (the ω grid)
+conf × gains × selection    passivity_index, passivity_omega, passive, passive_certified (exact)
  … × contact × stiffness    spectral_abscissa, stability_class
 ==========================  ==============================================
 
 A :class:`Stage` carries its axis groups, its per-point kernel (and the fallback of a
-certified fast path), whether it compiles without LAPACK (then it is sharded over the
+certified fast path), the earlier stage whose per-point outputs its kernel also reads
+(``prior``: the exact passivity test starts from the grid verdict), whether it compiles without LAPACK (then it is sharded over the
 host devices and runs ``chunk_factor`` times larger chunks), and the
 :class:`VariableSpec` of every variable it writes. The result and the size estimate are
 both built from these declarations (:mod:`kdm_sweep.engine.plan`).
@@ -37,7 +40,7 @@ from ..physics import conditions as cond
 from ..physics import environment as env
 
 __all__ = ["Stage", "VariableSpec", "Kinematics", "GROUP_DIMS", "kinematics", "conditions", "prop2",
-           "passivity", "closed_loop", "gain_matrices", "point"]
+           "kind_conditions", "passivity", "passivity_exact", "closed_loop", "gain_matrices", "point"]
 
 # Chunk length of a LAPACK-free stage, in units of run.chunk_size (the SAFE_CHUNK limit is
 # about batched LAPACK). Measured on W1/W2 (2 host devices): 16,384 force closed-loop
@@ -81,6 +84,7 @@ class Stage:
     lapack_free: bool = False
     lanes: int | None = None
     defined_only: bool = False
+    prior: str | None = None  # its kernel's last argument: that stage's outputs at the same point
 
     @property
     def chunk_factor(self) -> int:
@@ -170,18 +174,57 @@ def prop2(omega) -> Stage:
                      VariableSpec("prop2_margin", 2, attrs={"long_name": "b (kp+1)/ki - sigma_max(M) (24)"})))
 
 
+def kind_conditions(cfg) -> Stage | None:
+    """The controller kind's own conditions over configuration × gains
+    (:meth:`~kdm_sweep.controllers.Controller.gain_conditions`); None if it has none."""
+    conds = cfg.controller.gain_conditions()
+    if not conds:
+        return None
+
+    def kernel(kin, g):
+        return tuple(c.fn(kin.M, g) for c in conds)
+
+    return Stage("kind_conditions", ("config", "gains"), kernel, variables=tuple(
+        VariableSpec(c.name, i, c.dtype, dict(BOOL_ATTRS, long_name=c.long_name) if c.dtype == "i1"
+                     else {"long_name": c.long_name}) for i, c in enumerate(conds)))
+
+
 def passivity(cfg, omega) -> Stage:
-    """Property 1 of the controller's admittance (SPEC §4), by its own kernel."""
+    """Property 1 of the controller's admittance on the sweep's ω grid (SPEC §4), by its own
+    kernel. With the exact test (``frequency.exact``, default) its variables are the
+    ``_grid`` ones and :func:`passivity_exact` stores the plain names."""
     ctrl, om = cfg.controller, jnp.asarray(omega)
+    tag, what = ("_grid", " on the omega grid") if cfg.exact_passivity else ("", "")
     return Stage(
         "passivity", ("config", "gains", "selection"),
         lambda kin, g, S: ctrl.passivity(point(kin.J, kin.M, g, S), om),
         fallback=lambda kin, g, S: ctrl.passivity_reference(point(kin.J, kin.M, g, S), om),
         lapack_free=ctrl.lapack_free("passivity", cfg.n), lanes=len(omega), defined_only=True, variables=(
-            VariableSpec("passivity_index", 0, attrs={"long_name": "min over omega of nu"}, masked=True),
-            VariableSpec("passivity_omega", 1, attrs={"long_name": "omega at the min", "units": "rad/s"},
+            VariableSpec("passivity_index" + tag, 0, attrs={"long_name": "min of nu" + what}, masked=True),
+            VariableSpec("passivity_omega" + tag, 1, attrs={"long_name": "omega at the min" + what, "units": "rad/s"},
                          masked=True),
-            VariableSpec("passive", 2, "i1", dict(BOOL_ATTRS, long_name="Property 1 verdict"), masked=True)))
+            VariableSpec("passive" + tag, 2, "i1", dict(BOOL_ATTRS, long_name="Property 1 verdict" + what),
+                         masked=True)))
+
+
+def passivity_exact(cfg, omega) -> Stage:
+    """Property 1 decided without a grid and the index refined over ``[ω_1, ω_W]``
+    (:mod:`kdm_sweep.physics.exact_passivity`), from the grid stage's verdict at the point."""
+    ctrl, om = cfg.controller, jnp.asarray(omega)
+    return Stage(
+        "passivity_exact", ("config", "gains", "selection"),
+        lambda kin, g, S, grid: ctrl.passivity_exact(point(kin.J, kin.M, g, S), om, grid),
+        fallback=lambda kin, g, S, grid: ctrl.passivity_exact(point(kin.J, kin.M, g, S), om, grid, fast=False)[:4],
+        defined_only=True, prior="passivity", variables=(
+            VariableSpec("passivity_index", 0, attrs={"long_name": "inf of nu over [omega_1, omega_W], refined"},
+                         masked=True),
+            VariableSpec("passivity_omega", 1, attrs={"long_name": "omega at the inf", "units": "rad/s"},
+                         masked=True),
+            VariableSpec("passive", 2, "i1", dict(BOOL_ATTRS, long_name="Property 1 verdict, grid-free"),
+                         masked=True),
+            VariableSpec("passive_certified", 3, "i1", dict(
+                BOOL_ATTRS, long_name="1: passive decided grid-free; 0: Phi singular for all s, grid verdict"),
+                masked=True)))
 
 
 def closed_loop(cfg) -> Stage:

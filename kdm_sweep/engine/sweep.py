@@ -89,7 +89,8 @@ def run_sweep(cfg: SweepConfig, progress: bool | None = None, store=None, execut
     inputs = None
     for stage in plan.stages:
         bar.stage(stage.name)
-        out[stage.name] = _run_stage(plan, stage, inputs, executor, store, bar)
+        here = inputs if stage.prior is None else StageInputs(out["kinematics"], out["conditions"][0], out[stage.prior])
+        out[stage.name] = _run_stage(plan, stage, here, executor, store, bar)
         if stage.name == "kinematics":
             inputs = StageInputs(out["kinematics"])
         elif stage.name == "conditions":

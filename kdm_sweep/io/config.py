@@ -54,6 +54,7 @@ class SweepConfig:
     damping: float = 0.0
     rotational_damping: float = 0.0
     omega: np.ndarray | None = None
+    exact_passivity: bool = True  # frequency.exact: Property 1 decided without the grid (SPEC §4)
     chunk_size: int = 512
     atlas: tuple = ()  # extras for the atlas (kdm_sweep.apps.extras), as (key, bool) pairs
     source: str = "<sweep>"
@@ -230,10 +231,13 @@ def parse_sweep(text: str, source: str = "<sweep>") -> SweepConfig:
     if not controller.selects:
         selections = (IDENTITY_LABEL,)
 
-    omega = None
+    omega, exact = None, True
     if "frequency" in doc:
-        freq = check_keys(doc["frequency"], "frequency", ("omega",), ("omega",))
+        freq = check_keys(doc["frequency"], "frequency", ("omega", "exact"), ("omega",))
         omega = axis_values(freq["omega"], "frequency.omega", positive=True)
+        if len(omega) > 1 and np.any(np.diff(omega) <= 0):
+            raise ConfigError("frequency.omega", "must be strictly increasing")
+        exact = boolean(freq.get("exact", True), "frequency.exact")
     if omega is None and contact is None:
         raise ConfigError("", "nothing to compute: give [frequency] (passivity) and/or axes.contact + axes.stiffness")
 
@@ -249,7 +253,7 @@ def parse_sweep(text: str, source: str = "<sweep>") -> SweepConfig:
 
     return SweepConfig(name=name, text=text, robot=robot, controller=controller, point=point, frame=frame,
                        joint_axes=tuple(joint_axes), gains=tuple(gains), selections=selections, contact=contact,
-                       stiffness=stiffness, omega=omega, chunk_size=chunk, atlas=atlas, source=source, **env_vals)
+                       stiffness=stiffness, omega=omega, exact_passivity=exact, chunk_size=chunk, atlas=atlas, source=source, **env_vals)
 
 
 def load_sweep(path) -> SweepConfig:

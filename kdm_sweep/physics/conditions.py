@@ -6,10 +6,14 @@
 - ``prop2_analytic``: (21 a-d), (21c) read as its symmetric part
   ``K'B + BK' - (Ki M + M Ki) ⪰ 0`` with ``K' = I + Kp`` (57).
 - ``prop2_margin``: for scalar gains ``b (kp + 1) / ki - σ_max(M)`` (24).
+- ``prop5_exact``: (47) with (48), (50) ``A = a Kp⁻¹`` is passive iff
+  ``ω²C₀ − jωN + C₂ ⪰ 0`` for every ω (the corrected (76), README "Prop. 5"), decided
+  without a grid; ``prop5_margin``: for scalar gains ``(1+a)(b+kp)kp / (a σ_max(M)) − ki``.
 """
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 from ..numerics import smallmat
@@ -91,3 +95,39 @@ def prop2_margin(M, b, kp, ki):
 def sigma_max_sym(M):
     """``σ_max`` of a symmetric ``M``: ``max |λ(M)|`` (Jacobi, no LAPACK)."""
     return jnp.max(jnp.abs(smallmat.eigh(M)[0]))
+
+
+def prop5_terms(M, B, Kp, Ki, a):
+    """``H5(ω) = C0 + C2/ω² + N/(jω)`` of (47) with (48), (50) ``A = a Kp⁻¹``, ``B' = B + Kp``::
+
+        C0 = 2(1+a)B' − a(M Kp⁻¹ Ki + Ki Kp⁻¹ M),  C2 = 2a Ki Kp⁻¹ Ki,  N = a(Ki Kp⁻¹ B' − B' Kp⁻¹ Ki)
+    """
+    Bp, Kpi = B + Kp, jnp.linalg.inv(Kp)
+    C0 = 2 * (1 + a) * Bp - a * (M @ Kpi @ Ki + Ki @ Kpi @ M)
+    return _sym(C0), 2 * a * Ki @ Kpi @ Ki, a * (Ki @ Kpi @ Bp - Bp @ Kpi @ Ki)
+
+
+def prop5_exact(M, B, Kp, Ki, a, tol=PROP2_TOL):
+    """``P(ω) = ω²C0 − jωN + C2 ⪰ 0`` for every ω > 0, grid-free. ``C2 ≻ 0``, so an
+    eigenvalue of P changes sign only where ``det P(ω) = 0``, i.e. at ``ω = 1/μ`` for the
+    real eigenvalues μ of the companion pencil of ``C0 − jμN + μ²C2``; λ_min(P) is tested
+    once between consecutive breakpoints ``1/|Re μ|`` of every eigenvalue (extra ones are
+    harmless) and beyond both ends, to ``−tol max|P|``."""
+    C0, C2, N = prop5_terms(M, B, Kp, Ki, a)
+    n = C0.shape[0]
+    L = jnp.block([[jnp.zeros((n, n)), jnp.eye(n)], [-jnp.linalg.solve(C2, C0), 1j * jnp.linalg.solve(C2, N)]])
+    re = jnp.abs(jnp.real(jnp.linalg.eigvals(L)))
+    b = jnp.sort(jnp.clip(1.0 / jnp.maximum(re, 1e-300), 1e-12, 1e12))
+    probes = jnp.concatenate([jnp.sqrt(b[:-1] * b[1:]), jnp.stack([b[0] * 1e-3, b[-1] * 1e3])])
+
+    def ok(w):
+        P = w * w * C0 - 1j * w * N + C2
+        return jnp.linalg.eigvalsh(P)[0] >= -tol * jnp.max(jnp.abs(P))
+
+    return smallmat.positive_definite(C2) & jnp.all(jax.vmap(ok)(probes))
+
+
+def prop5_margin(M, b, kp, ki, a):
+    """Scalar gains with (50): ``(1+a)(b+kp)kp / (a σ_max(M)) − ki`` (>= 0 iff passive), the
+    analogue of (24)."""
+    return (1 + a) * (b + kp) * kp / (a * sigma_max_sym(M)) - ki

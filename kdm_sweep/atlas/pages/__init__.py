@@ -3,9 +3,9 @@ each draws). A page module's ``plan(doc)`` adds its page(s) to the
 :class:`~kdm_sweep.atlas.layout.Doc` as ``(title, draw)``, or nothing where the file
 lacks its quantities; the drawing happens later, once every page is planned."""
 
-from . import cover, experiments, finder, frequency, overview, passivity, prop2, stability
+from . import cover, experiments, finder, frequency, overview, passivity, prop2, saturation, stability
 
 PAGES = [cover.plan, overview.plan, passivity.plan, frequency.plan, stability.plan, prop2.plan,
-         experiments.plan, finder.plan]
+         experiments.plan, saturation.plan, finder.plan]
 
 __all__ = ["PAGES"]

@@ -10,7 +10,8 @@ from ..reader import AtlasData, model_index
 from ..style import COMPONENT_COLORS, MAX_EXP_ROWS, OI, RASTER_POINTS
 
 
-_CTRL = {"A": "controller A (S = I, passive)", "B": "controller B (S = {fx,fy,fz}, not passive)"}
+_CTRL = {"A": "controller A (S = I, passive)", "B": "controller B (S = {fx,fy,fz}, not passive)",
+         "AB": "controller A, then B (live switch, z carried over)"}
 
 
 def _scenario_text(res: AtlasData, name: str):
