@@ -26,6 +26,7 @@ import itertools
 import json
 from dataclasses import dataclass, field
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -361,44 +362,24 @@ def prop5_conditions(J, M, B, Kp, Ki, W, tol=1e-9):
 
 
 def prop5_H5_terms(M, B, Kp, Ki, a):
-    """``H5(ω) = C0 + C2/ω² + N/(jω)`` for (48) with (50), ``A = a Kp⁻¹``, ``B' = B + Kp``::
-
-        C0 = 2(1+a)B' − a(M Kp⁻¹ Ki + Ki Kp⁻¹ M),  C2 = 2a Ki Kp⁻¹ Ki,  N = a(Ki Kp⁻¹ B' − B' Kp⁻¹ Ki)
-
-    (the corrected (76); N is skew for symmetric gains, so −jωN is Hermitian)."""
-    Bp, Kpi = B + Kp, np.linalg.inv(Kp)
-    C0 = 2 * (1 + a) * Bp - a * (M @ Kpi @ Ki + Ki @ Kpi @ M)
-    return 0.5 * (C0 + C0.T), 2 * a * Ki @ Kpi @ Ki, a * (Ki @ Kpi @ Bp - Bp @ Kpi @ Ki)
+    """``(C0, C2, N)`` of ``H5(ω) = C0 + C2/ω² + N/(jω)`` for (48) with (50), as NumPy arrays
+    (:func:`kdm_sweep.physics.conditions.prop5_terms`, the corrected (76))."""
+    return tuple(np.asarray(x) for x in cond.prop5_terms(*(jnp.asarray(x) for x in (M, B, Kp, Ki)), a))
 
 
-def prop5_exact(M, B, Kp, Ki, a, tol=1e-9) -> bool:
-    """Exact Prop. 5 for (50): ``P(ω) = ω² H5 = ω²C0 − jωN + C2 ⪰ 0`` for every ω > 0, grid-free.
+_prop5_exact = jax.jit(cond.prop5_exact)
 
-    ``C2 ≻ 0``, so P ≻ 0 near ω = 0 and an eigenvalue of P can only change sign where
-    ``det P(ω) = 0``: with ``μ = 1/ω``, the real eigenvalues of the companion pencil of
-    ``Q(μ) = C0 − jμN + μ²C2`` (``[[0, I], [−C2⁻¹C0, jC2⁻¹N]]``). λ_min(P) is then checked once
-    inside each interval between those ω (and beyond the last), to ``−tol·‖P‖``."""
-    C0, C2, N = prop5_H5_terms(M, B, Kp, Ki, a)
-    n = C0.shape[0]
-    if np.linalg.eigvalsh(C2)[0] <= 0:
-        return False
-    L = np.block([[np.zeros((n, n)), np.eye(n)], [-np.linalg.solve(C2, C0), 1j * np.linalg.solve(C2, N)]])
-    mu = np.linalg.eigvals(L)
-    real = np.abs(mu[np.abs(mu.imag) <= 1e-8 * np.maximum(1.0, np.abs(mu))].real)
-    cross = np.sort(1.0 / real[real > 1e-300])
-    edges = np.concatenate([[cross[0] * 1e-3] if cross.size else [1.0], cross, [cross[-1] * 1e3] if cross.size else []])
-    probes = np.concatenate([np.sqrt(edges[:-1] * edges[1:]), edges[-1:], [1e6 * edges[-1]]])
-    for w in probes:
-        P = w * w * C0 - 1j * w * N + C2
-        if np.linalg.eigvalsh(P)[0] < -tol * np.abs(P).max():
-            return False
-    return True
+
+def prop5_exact(M, B, Kp, Ki, a, tol=cond.PROP2_TOL) -> bool:
+    """Exact Prop. 5 for (50), grid-free (:func:`kdm_sweep.physics.conditions.prop5_exact`,
+    the variable ``prop5_exact`` of a sweep)."""
+    return bool(_prop5_exact(*(jnp.asarray(x) for x in (M, B, Kp, Ki)), a, tol))
 
 
 def prop5_margin(M, b, kp, ki, a) -> float:
     """Scalar gains with (50): ``(1+a)(b+kp)kp / (a σ_max(M)) − ki`` (≥ 0 ⇔ passive), the
-    analogue of (24): N = 0 and C0 ⪰ 0 ⇔ ki ≤ (1+a)(b+kp)kp / (a σ_max(M))."""
-    return (1 + a) * (b + kp) * kp / (a * np.linalg.eigvalsh(M)[-1]) - ki
+    analogue of (24) (:func:`kdm_sweep.physics.conditions.prop5_margin`)."""
+    return float(cond.prop5_margin(jnp.asarray(M), b, kp, ki, a))
 
 
 def validate_prop5(n_cases=64, seed=0, **_) -> Report:
