@@ -95,3 +95,30 @@ def test_resume_on_a_complete_output_is_idempotent(tmp_path, sweep_file, capsys)
     err = capsys.readouterr().err
     assert "another sweep" in err and len(err.strip().splitlines()) == 1
     assert out.stat().st_mtime_ns == before
+
+
+HEAVY = ("jax", "jaxlib", "numpy", "scipy", "h5py", "xarray", "matplotlib", "tqdm", "yourdfpy", "lxml")
+
+
+@pytest.mark.parametrize("args", [["--help"], ["run", "--help"], ["bench", "--help"], ["info", "--help"],
+                                  ["atlas", "--help"]])
+def test_help_imports_neither_jax_nor_numpy(args):
+    """SPEC §9: ``kdm-sweep --help`` imports no JAX; the command line imports its
+    subcommands' modules inside the commands, so help needs argparse only (checked on
+    the imports ``-X importtime`` reports for ``python -m kdm_sweep``, what the console
+    script runs)."""
+    p = subprocess.run([sys.executable, "-X", "importtime", "-m", "kdm_sweep", *args], capture_output=True,
+                       text=True, timeout=120)
+    assert p.returncode == 0 and "usage: kdm-sweep" in p.stdout
+    imported = {line.split("|")[-1].strip().split(".")[0] for line in p.stderr.splitlines()
+                if line.startswith("import time:") and "|" in line}
+    assert "argparse" in imported and "kdm_sweep" in imported
+    assert not imported & set(HEAVY), sorted(imported & set(HEAVY))
+
+
+def test_help_lists_the_bench_options():
+    p = subprocess.run([sys.executable, "-m", "kdm_sweep", "bench", "--help"], capture_output=True, text=True,
+                       timeout=120)
+    assert p.returncode == 0
+    for opt in ("--end-to-end", "--only", "--reps", "--e2e-reps", "--parallel-peers", "--bench-dir", "--reduced"):
+        assert opt in p.stdout

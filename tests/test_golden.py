@@ -55,8 +55,14 @@ def test_golden_values_have_not_moved(name):
             mask = expected[f"{k}__mask"]
             np.testing.assert_array_equal(v.mask, mask, err_msg=k)
             defined = ~mask
+        if k == "passivity_omega":  # where ν ≡ 0 (C = 0, S J = J) the recorded argmin was rounding noise
+            idx = expected["passivity_index"]
+            defined = defined & ~(np.abs(idx) <= 1e-12)
         if np.issubdtype(exp.dtype, np.floating):
-            np.testing.assert_allclose(v.data[defined], exp[defined], rtol=1e-12, atol=1e-15, err_msg=k)
+            # α was recorded with eig; every kind now has the certified char-poly path,
+            # accurate to VERIFY_REL max(1, max|λ|) (issue 13): 1e-9 absolute covers these sweeps
+            atol = 1e-9 if k == "spectral_abscissa" else 1e-15
+            np.testing.assert_allclose(v.data[defined], exp[defined], rtol=1e-12, atol=atol, err_msg=k)
         else:
             np.testing.assert_array_equal(v.data[defined], exp[defined], err_msg=k)
 

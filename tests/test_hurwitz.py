@@ -362,3 +362,63 @@ def test_single_point_and_no_lapack():
     batch = [np.repeat(np.asarray(x)[None], 4, 0) for x in args]
     hlo = _fast.lower(*batch, cl.EPS_REL).as_text().lower()
     assert "lapack" not in hlo and "custom_call" not in hlo
+
+
+# --------------------------------------------------------------------------- the certificate
+_certified = jax.jit(jax.vmap(lambda c, m: fc.hurwitz.poly_abscissa_class(list(c), list(m), certify=True)))
+
+
+def _poly_cases(roots_list):
+    """Ascending coefficients (exactly representable roots: the coefficients round only
+    in ``np.poly``) and their term magnitudes (``np.poly`` of ``|roots|``) as the bound."""
+    c = np.stack([np.poly(r)[::-1].real for r in roots_list])
+    m = np.stack([np.poly(-np.abs(r))[::-1].real for r in roots_list])
+    return c, m
+
+
+def test_certificate_flags_clusters_and_passes_separated_roots():
+    """A 5-fold cluster (the integral modes of a stiff, lightly damped loop) moves by
+    ~u^(1/5) under coefficient rounding: not verified. Well separated roots, real or a
+    pair, are verified and then within VERIFY_REL of the truth (both sides of the
+    threshold: a cluster spread that the certificate accepts is accurate)."""
+    base = [-3.0, -7.0 + 2.0j, -7.0 - 2.0j, -20.0]
+    cluster = [np.r_[[-0.25 - 1e-9 * k for k in range(5)], base] for _ in range(1)]
+    spread = [np.r_[[-0.25 - 0.02 * k for k in range(5)], base]]
+    pair = [np.r_[[-0.3 + 4.0j, -0.3 - 4.0j, -5.0, -6.0, -8.0], base]]
+    c, m = _poly_cases(cluster + spread + pair)
+    a, lam, cls, ok = (np.asarray(x) for x in _certified(jnp.asarray(c), jnp.asarray(m)))
+    truth = np.array([-0.25, -0.25, -0.3])
+    assert not ok[0] and ok[1] and ok[2]
+    assert np.all(cls == 0)
+    scale = np.maximum(1.0, lam)
+    assert np.all(np.abs(a - truth)[ok] <= fc.hurwitz.VERIFY_REL * scale[ok])
+    assert np.abs(a[0] - truth[0]) > 1e-9 * scale[0]  # the reason for the flag: the cluster really moved
+
+
+def test_certificate_near_the_class_threshold():
+    """α within VERIFY_REL max(1, max|λ|) of ±ε is not verified (the class could be
+    the other one); a little farther it is, with the class of the placement."""
+    lam_max = 20.0
+    eps = 1e-9 * lam_max
+    tol = fc.hurwitz.VERIFY_REL * lam_max
+    rest = [-3.0, -lam_max, -7.0 + 2.0j, -7.0 - 2.0j]
+    cases = [np.r_[s, rest] for s in (-eps + 0.5 * tol, -eps - 3 * tol, eps + 3 * tol, eps - 0.5 * tol)]
+    c, m = _poly_cases(cases)
+    a, lam, cls, ok = (np.asarray(x) for x in _certified(jnp.asarray(c), jnp.asarray(m)))
+    assert list(ok) == [False, True, True, False]
+    assert list(cls[ok]) == [0, 2]
+
+
+_fast_certified = jax.jit(jax.vmap(lambda *x: fc.force_abscissa_class(*x, certify=True)))
+
+
+def test_closed_loop_certificate_on_random_systems():
+    """Random systems (n = 3, with damping): the certificate accepts most of them and
+    every accepted α is within VERIFY_REL max(1, max|λ|) of NumPy's eig, class equal."""
+    args = random_cases(3, 1024, SEED + 11, damping=True)
+    a, lam, cls, ok = _chunked(_fast_certified, [np.asarray(x, np.float64) for x in args])
+    _, (a_n, l_n, c_n), _ = oracle(args)
+    assert ok.mean() >= 0.9
+    scale = np.maximum(1.0, l_n)
+    assert np.all(np.abs(a - a_n)[ok] <= fc.hurwitz.VERIFY_REL * scale[ok])
+    np.testing.assert_array_equal(cls[ok], c_n[ok])

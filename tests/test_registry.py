@@ -24,6 +24,7 @@ import kdm_sweep
 from kdm_sweep import controllers, robots
 from kdm_sweep.controllers import Controller, Point
 from kdm_sweep.io import keys
+from kdm_sweep.numerics import hurwitz as hurwitz
 from kdm_sweep.physics import environment as env
 
 from helpers import small_paper
@@ -358,3 +359,41 @@ def test_kinds_with_the_same_fields_do_not_share_a_jit_cache_entry():
     assert len({jax.tree_util.tree_structure(k) for k in kinds}) == 3
     name_len = jax.jit(lambda ctrl, x: x * len(ctrl.name))
     assert [float(name_len(k, 1.0)) for k in kinds] == [len(k.name) for k in kinds]
+
+
+_pencil_poly = jax.jit(lambda ctrl, p, r, Ke, De: hurwitz.pencil_charpoly(ctrl.pencil(p, r, Ke, De))[0])
+_closed_loop_fast = jax.jit(lambda ctrl, p, r, Ke, De: ctrl.closed_loop_fast(p, r, Ke, De))
+
+
+@pytest.mark.parametrize("n", [2, pytest.param(5, marks=pytest.mark.slow)])
+@pytest.mark.parametrize("kind", KINDS)
+def test_pencil_is_the_characteristic_polynomial(kind, n):
+    """Every kind's pencil (its LAPACK-free closed loop) has ``det P(λ) / det C_top =
+    det(λI - A)`` of its state matrix (``np.poly``), for n = 2 (5: slow; random J, SPD M
+    and gains, damped environment); where the fast kernel certifies α it equals NumPy's
+    eig to 1e-9 max(1, max|λ|) with the same class. (n = 3 runs in the sweeps, n = 4, 5
+    in tests/test_cluster_accuracy.py.)"""
+    rng = np.random.default_rng(5)
+    Ke, De = np.diag([3e3] * 3 + [4.0] * 3), np.diag([5.0] * 3 + [0.5] * 3)
+    ctrl = controllers.REGISTRY[kind].example(n)
+    for _ in range(2):
+        J = rng.standard_normal((6, n)) * 0.3
+        X = rng.standard_normal((n, n))
+        M = X @ X.T / n + 0.5 * np.eye(n)
+        kp, ki, b = rng.uniform(0.3, 2.0), rng.uniform(0.5, 3.0), rng.uniform(1.0, 20.0)
+        S = _sel("fx,fy,fz,mx,my,mz") if n == 5 or not ctrl.selects else _sel("fx,fz,my")
+        p = Point(*(jnp.asarray(x) for x in (J, M, kp * np.eye(n), ki * np.eye(n), b * np.eye(n), S)))
+        args = (p, jnp.asarray(0.2 * rng.standard_normal(3)), jnp.asarray(Ke), jnp.asarray(De))
+        A = np.asarray(_state_matrix(ctrl, *args))
+        c = np.asarray(_pencil_poly(ctrl, *args))[::-1]
+        lam = np.linalg.eigvals(A)
+        rho = np.abs(lam).max()
+        want = np.poly(A)
+        got = c / c[0]
+        assert len(got) == len(want)
+        assert np.max(np.abs(got - want) / rho ** np.arange(len(want))) <= 1e-10, kind
+        alpha, cls, ok = (np.asarray(x) for x in _closed_loop_fast(ctrl, *args))
+        if ok:
+            eps = 1e-9 * max(1.0, rho)
+            assert abs(alpha - lam.real.max()) <= eps
+            assert int(cls) == (2 if lam.real.max() > eps else (0 if lam.real.max() < -eps else 1))

@@ -178,6 +178,7 @@ def test_stages_declared_lapack_free_have_no_lapack_call(kind):
             assert calls, (kind, stage.name)  # the declaration is not needlessly conservative
     if kind == "force":
         assert all(s.lapack_free for s in plan.stages if s.name != "passivity_exact")
+    assert plan.stage("closed_loop").lapack_free  # every kind has a pencil
 
 
 def test_keep_selects_exactly_the_points_where_assumption1_holds():

@@ -39,10 +39,24 @@ def _parser():
     v.add_argument("prop", choices=["prop2", "prop3", "prop4", "prop5"])
     v.add_argument("--json", action="store_true")
     v.add_argument("--full", action="store_true", help="full size (default: the reduced CI size)")
-    bn = sub.add_parser("bench", help="workloads W1/W2 against NumPy and python-control (SPEC §10)")
+    bn = sub.add_parser("bench", help="workloads W1/W2/W3 and n = 5 against NumPy and python-control, "
+                        "start-up, end to end (SPEC §10)")
     bn.add_argument("--json", action="store_true")
     bn.add_argument("--reduced", action="store_true", help="a small size (CI): checks agreement, not speed")
-    bn.add_argument("--scale", type=int, default=1, help="multiply the configurations (16: the scale test)")
+    bn.add_argument("--scale", type=int, default=1, help="multiply the W1/W2 configurations (16: the scale test)")
+    bn.add_argument("--end-to-end", action="store_true",
+                    help="also time `kdm-sweep run` on benchmarks/{w1_x16,w2_x16,w3_x8,youbot_n5}.toml against a "
+                    "NumPy peer process (~20 min at full size on 2 cores)")
+    bn.add_argument("--only", metavar="LIST",
+                    help="comma-separated sections to run: w1 (with W1 exact), w2, w3, n5, startup, e2e "
+                    "(default: all but e2e)")
+    bn.add_argument("--reps", type=int, help="start-up runs per command (default 5; --reduced: 1)")
+    bn.add_argument("--e2e-reps", type=int, help="kdm-sweep runs per end-to-end sweep, the fastest counts "
+                    "(default 2: the first may compile; --reduced: 1)")
+    bn.add_argument("--parallel-peers", action="store_true",
+                    help="run the end-to-end NumPy peers side by side, one thread each (a host with free cores)")
+    bn.add_argument("--bench-dir", help="where the end-to-end sweep files and numpy_peer.py are "
+                    "(default: the checkout's benchmarks/)")
     fs = sub.add_parser("find-selections", help="search expression points and frames for selections S != I with S J = J")
     fs.add_argument("sweep")
     fs.add_argument("--points", type=int, default=8, help="distances sampled along the instrument/tool line")
@@ -54,7 +68,25 @@ def cmd_bench(args):
 
     if args.scale < 1:
         raise InputError("--scale: must be >= 1")
-    res = bench.run_bench(reduced=args.reduced, scale=args.scale)
+    for name in ("reps", "e2e_reps"):
+        if getattr(args, name) is not None and getattr(args, name) < 1:
+            raise InputError(f"--{name.replace('_', '-')}: must be >= 1")
+    if args.only:
+        sections = tuple(s.strip() for s in args.only.split(",") if s.strip())
+        bad = [s for s in sections if s not in bench.SECTIONS]
+        if bad or not sections:
+            raise InputError(f"--only: unknown section {', '.join(bad) or '(none)'}; choose from "
+                             f"{', '.join(bench.SECTIONS)}")
+    else:
+        sections = bench.DEFAULT_SECTIONS
+    if args.end_to_end and "e2e" not in sections:
+        sections = tuple(sections) + ("e2e",)
+    if "e2e" in sections:
+        peer = Path(args.bench_dir or bench.BENCH_DIR) / "numpy_peer.py"
+        if not peer.exists():
+            raise InputError(f"{peer}: no such file (the end-to-end bench runs from a checkout; --bench-dir)")
+    res = bench.run_bench(reduced=args.reduced, scale=args.scale, sections=sections, startup_reps=args.reps,
+                          e2e_reps=args.e2e_reps, parallel_peers=args.parallel_peers, bench_dir=args.bench_dir)
     print(bench.to_json(res) if args.json else bench.format_bench(res))
     return EXIT_OK if res["agree"] else EXIT_FAIL
 
@@ -235,15 +267,50 @@ def cmd_validate(args):
     return EXIT_OK if rep.ok else EXIT_FAIL
 
 
+def _quick_exit_ok() -> bool:
+    """Whether this process may end without the interpreter's teardown: JAX is loaded (its
+    atexit handlers and the finalisation of its modules take ~1 s and change nothing on
+    disk), no child process is alive (a worker pool is left to its own finalisers), no
+    coverage tool is collecting, and ``KDM_SWEEP_FAST_EXIT`` is not ``0``."""
+    import os
+
+    if "jax" not in sys.modules or "coverage" in sys.modules or os.environ.get("KDM_SWEEP_FAST_EXIT") == "0":
+        return False
+    try:
+        os.waitpid(-1, os.WNOHANG)
+    except ChildProcessError:
+        return True
+    return False  # a child is running (or was just reaped): the normal exit
+
+
 def main(argv=None) -> int:
+    """The command line. Called without ``argv`` (the console script, ``python -m
+    kdm_sweep``), it ends the process itself once the command is done and its output
+    flushed, skipping the teardown of JAX (:func:`_quick_exit_ok`)."""
+    rc = _main(argv)
+    if argv is None and _quick_exit_ok():
+        import os
+
+        try:
+            sys.stdout.flush()
+            sys.stderr.flush()
+        except (OSError, ValueError):  # pragma: no cover - a closed pipe
+            pass
+        os._exit(rc)
+    return rc
+
+
+def _main(argv=None) -> int:
     args = _parser().parse_args(argv)
     if args.cmd not in ("info", "atlas"):  # these read a file: no JAX
         from .. import runtime
 
         runtime.configure(strict=False)
     from ..engine.checkpoint import CheckpointError
+    from ..engine.watchdog import WatchdogError
     from ..io.keys import ConfigError
     from ..io.store import ResultFileError
+    from ..runtime import RuntimeConfigError
 
     try:
         return {"run": cmd_run, "info": cmd_info, "atlas": cmd_atlas, "validate": cmd_validate,
@@ -251,6 +318,12 @@ def main(argv=None) -> int:
     except (ConfigError, ResultFileError, InputError, CheckpointError) as e:
         print(f"kdm-sweep: error: {e}", file=sys.stderr)
         return EXIT_INPUT
+    except RuntimeConfigError as e:  # e.g. a bad KDM_SWEEP_WATCHDOG
+        print(f"kdm-sweep: error: {e}", file=sys.stderr)
+        return EXIT_INPUT
+    except WatchdogError as e:  # a chunk failed in every attempt; finished chunks are kept
+        print(f"kdm-sweep: error: {e}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print("kdm-sweep: interrupted; nothing was written under the output name", file=sys.stderr)
         return 130

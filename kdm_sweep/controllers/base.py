@@ -17,7 +17,10 @@ grid point (:class:`Point`):
   which :meth:`~Controller.passivity_exact` decides Property 1 without a grid and
   refines the index between grid points (:mod:`kdm_sweep.physics.exact_passivity`);
 - :meth:`~Controller.state_matrix` and :meth:`~Controller.closed_loop` with the
-  environment of SPEC §5 (docs/derivations.md);
+  environment of SPEC §5 (docs/derivations.md); with :meth:`~Controller.pencil` (the
+  matrix polynomial whose determinant is the characteristic polynomial) the sweep's
+  kernel :meth:`~Controller.closed_loop_fast` is LAPACK-free and certified, with
+  :meth:`~Controller.closed_loop_reference` (``eig``) as fallback;
 - :meth:`~Controller.lapack_free`: which stages compile without LAPACK calls (the
   engine shards those over several host devices; tests check it against the HLO);
 - :meth:`~Controller.gain_conditions`: analytic conditions of its own stored over
@@ -37,6 +40,7 @@ from typing import ClassVar, NamedTuple
 import jax
 import jax.numpy as jnp
 
+from ..numerics import hurwitz
 from ..physics import environment as env
 from ..physics import exact_passivity as exact
 from ..physics import passivity as pas
@@ -172,12 +176,48 @@ class Controller(abc.ABC):
         """The closed-loop state matrix with the spring/damper at ``r`` from the
         expression point (docs/derivations.md)."""
 
-    def closed_loop(self, p: Point, r, K_e, D_e):
-        """``(spectral_abscissa, stability_class)``. Default: ``eig`` of :meth:`state_matrix`."""
+    def pencil(self, p: Point, r, K_e, D_e, one=None):
+        """``(C_0, …, C_d)``: the ascending n x n coefficients (nested lists of per-point
+        scalars) of ``P(λ) = Σ_k C_k λ^k`` with ``det(λI - A) = det P(λ) / det C_d`` for
+        :meth:`state_matrix` ``A`` (e.g. :func:`~kdm_sweep.physics.environment.pi_pencil_lists`);
+        ``one``: see :func:`~kdm_sweep.numerics.hurwitz.materialise`. Default: None (no
+        fast path; the closed loop is ``eig``)."""
+        return None
+
+    def has_pencil(self) -> bool:
+        return type(self).pencil is not Controller.pencil
+
+    def closed_loop_reference(self, p: Point, r, K_e, D_e):
+        """``(spectral_abscissa, stability_class)`` by ``eig`` of :meth:`state_matrix`."""
         alpha, lam = env.spectral_abscissa(self.state_matrix(p, r, K_e, D_e))
         return alpha, env.stability_class(alpha, lam)
 
+    def closed_loop_fast(self, p: Point, r, K_e, D_e):
+        """``(spectral_abscissa, stability_class, verified)``: the sweep's kernel. With a
+        :meth:`pencil`, Routh tests on its characteristic polynomial
+        (:func:`~kdm_sweep.numerics.hurwitz.pencil_abscissa_class`, no LAPACK), verified
+        where α holds to ``VERIFY_REL · max(1, max|λ|)`` under the coefficients' rounding
+        (clusters of roots are not: the engine recomputes those with
+        :meth:`closed_loop_reference`). Without one, the reference, verified."""
+        one = hurwitz.opaque_one(p.J[0, 0])
+        C = self.pencil(p, r, K_e, D_e, one)
+        if C is None:
+            return (*self.closed_loop_reference(p, r, K_e, D_e), jnp.asarray(True))
+        alpha, _, cls, ok = hurwitz.pencil_abscissa_class(C, one=one, certify=True)
+        return alpha, cls, ok
+
+    def closed_loop(self, p: Point, r, K_e, D_e):
+        """``(spectral_abscissa, stability_class)`` at one point: the fast path where it
+        is verified, else ``eig`` (both are evaluated here; the sweep evaluates the
+        reference only at the unverified points)."""
+        if not self.has_pencil():
+            return self.closed_loop_reference(p, r, K_e, D_e)
+        *fast, ok = self.closed_loop_fast(p, r, K_e, D_e)
+        ref = self.closed_loop_reference(p, r, K_e, D_e)
+        return tuple(jnp.where(ok, f, x) for f, x in zip(fast, ref))
+
     def lapack_free(self, stage: str, n: int) -> bool:
         """Whether the compiled kernel of ``stage`` (``passivity``, ``closed_loop``) has
-        no LAPACK call for ``n`` joints. Default: neither."""
-        return False
+        no LAPACK call for ``n`` joints. Default: the closed loop if the kind has a
+        :meth:`pencil`."""
+        return stage == "closed_loop" and self.has_pencil()

@@ -24,6 +24,7 @@ import dataclasses
 import jax.numpy as jnp
 
 from ..io import keys as K
+from ..numerics import hurwitz
 from ..physics import environment as env
 from ..physics import passivity as pas
 from ..physics.admittance import pi_realisation, quadratic_poles
@@ -31,7 +32,7 @@ from .base import Controller, Point
 from .joint_torque import joint_torque_admittance
 
 __all__ = ["DampingForce", "damping_force_admittance", "damping_force_poles", "damping_force_markov",
-           "damping_matrix_eq40", "damping_matrix_eq43", "damping_force_state_matrix",
+           "damping_matrix_eq40", "damping_matrix_eq43", "damping_force_state_matrix", "damping_force_pencil_lists",
            "damping_force_closed_forms", "damping_force_passivity"]
 
 
@@ -87,6 +88,20 @@ def damping_force_state_matrix(J, M, B, Kp, Ki, P, r, K_e, D_e):
     ])
 
 
+def damping_force_pencil_lists(J, M, B, Kp, Ki, P, r, K_e, D_e, one=None):
+    """The cubic pencil of :func:`damping_force_state_matrix` (nested lists):
+    ``X0 = K' G_a``, ``X1 = B + K'(P + G_a^D)``, ``K = Ki``, ``U0 = G_a``,
+    ``U1 = P + G_a^D``, ``K' = I + Kp`` (:func:`~kdm_sweep.physics.environment.pi_pencil_lists`)."""
+    keep = (lambda t: t) if one is None else (lambda t: hurwitz.materialise(t, one))
+    n = M.shape[0]
+    J, M, B, Kq, Ki, P, K_e, D_e = map(hurwitz.as_lists, (J, M, B, jnp.eye(n) + Kp, Ki, P, K_e, D_e))
+    Ga, _ = env.contact_gain_lists(J, r, K_e, keep=keep)
+    GaD, _ = env.contact_gain_lists(J, r, D_e, keep=keep)
+    mm, add = hurwitz.lists_matmul, hurwitz.lists_add
+    U1 = keep(add(P, GaD))
+    return env.pi_pencil_lists(M, mm(Kq, Ga), add(B, mm(Kq, U1)), Ki, keep(Ga), U1, keep)
+
+
 class DampingForce(Controller):
     """Damping control with an inner force loop (38).
 
@@ -138,3 +153,6 @@ class DampingForce(Controller):
 
     def state_matrix(self, p: Point, r, K_e, D_e):
         return damping_force_state_matrix(p.J, p.M, p.B, p.Kp, p.Ki, self.damping_matrix(p), r, K_e, D_e)
+
+    def pencil(self, p: Point, r, K_e, D_e, one=None):
+        return damping_force_pencil_lists(p.J, p.M, p.B, p.Kp, p.Ki, self.damping_matrix(p), r, K_e, D_e, one)

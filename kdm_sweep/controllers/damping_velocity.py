@@ -25,6 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..io import keys as K
+from ..numerics import hurwitz, smallmat
 from ..physics import conditions as cond
 from ..physics import environment as env
 from ..physics import passivity as pas
@@ -33,7 +34,7 @@ from .base import Condition, Controller, Point
 from .velocity import velocity_poles
 
 __all__ = ["DampingVelocity", "damping_velocity_admittance", "damping_velocity_markov", "inverse_damping_eq48",
-           "damping_velocity_state_matrix",
+           "damping_velocity_state_matrix", "damping_velocity_pencil_lists",
            "damping_velocity_closed_forms", "damping_velocity_passivity"]
 
 
@@ -76,6 +77,30 @@ def damping_velocity_state_matrix(J, M, B, Kp, Ki, W, r, K_e, D_e):
         [-Minv @ (Kp @ Gx + Ga), -Minv @ (B + Kp + Kp @ GxD + GaD), Minv @ Ki],
         [-Gx, -(I + GxD), Z],
     ])
+
+
+def damping_velocity_pencil_lists(J, M, B, Kp, Ki, W, r, K_e, D_e, one=None):
+    """The cubic pencil of :func:`damping_velocity_state_matrix` (nested lists):
+    ``X0 = Kp G_x + G_a``, ``X1 = B + Kp + Kp G_x^D + G_a^D``, ``K = Ki``, ``U0 = G_x``,
+    ``U1 = I + G_x^D`` (:func:`~kdm_sweep.physics.environment.pi_pencil_lists`)."""
+    keep = (lambda t: t) if one is None else (lambda t: hurwitz.materialise(t, one))
+    n = M.shape[0]
+    J, M, B, Kp, Ki, W, K_e, D_e, I = map(hurwitz.as_lists, (J, M, B, Kp, Ki, W, K_e, D_e, jnp.eye(n)))
+    mm, add = hurwitz.lists_matmul, hurwitz.lists_add
+
+    def left(Z):
+        return keep(mm(W, Z))
+
+    Ga, Gx = env.contact_gain_lists(J, r, K_e, left, keep)
+    GaD, GxD = env.contact_gain_lists(J, r, D_e, left, keep)
+    return env.pi_pencil_lists(M, add(mm(Kp, Gx), Ga), add(add(add(B, Kp), mm(Kp, GxD)), GaD), Ki, Gx,
+                               add(I, GxD), keep)
+
+
+def _spd_inverse(A):
+    """``A⁻¹`` of a symmetric positive definite ``A`` by Cholesky (no LAPACK)."""
+    Li = smallmat.lower_inverse(smallmat.cholesky(A))
+    return Li.T @ Li
 
 
 class DampingVelocity(Controller):
@@ -148,3 +173,15 @@ class DampingVelocity(Controller):
     def state_matrix(self, p: Point, r, K_e, D_e):
         return damping_velocity_state_matrix(p.J, p.M, p.B, p.Kp, p.Ki, self.inverse_damping_matrix(p),
                                              r, K_e, D_e)
+
+    def pencil(self, p: Point, r, K_e, D_e, one=None):
+        """The cubic pencil, with ``W`` formed without LAPACK (Cholesky instead of ``inv``
+        and, for ``"selection"``, the normal equations ``(SJ)⁺ = ((SJ)ᵀSJ)⁻¹(SJ)ᵀ``,
+        ``SJ`` having full column rank where Assumption 1 holds)."""
+        if self.inverse_damping == "selection":
+            SJ = p.S @ p.J
+            W = self.a * (_spd_inverse(SJ.T @ SJ) @ SJ.T)
+        else:
+            A = jnp.asarray(self.A) if self.A is not None else self.a * _spd_inverse(p.Kp)
+            W = inverse_damping_eq48(p.J, A)
+        return damping_velocity_pencil_lists(p.J, p.M, p.B, p.Kp, p.Ki, W, r, K_e, D_e, one)

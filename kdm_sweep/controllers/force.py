@@ -9,7 +9,7 @@ Closed forms (SPEC §4): finite poles ``det(Ms + B) = 0``; residue at ``s = 0``
 
 Fast paths (no LAPACK in the compiled kernels, docs/notes.md "Performance choices"):
 passivity by the modal form ``Y_w(jω) = U diag(1/(1 + jωλ)) (P0 + P1/(jω))`` and the
-structured extremes of :mod:`kdm_sweep.numerics.spectral` (n <= 3, certified, with the
+structured extremes of :mod:`kdm_sweep.numerics.spectral` (n <= 5, certified, with the
 ``eigvalsh`` reference as fallback); the closed loop by the characteristic polynomial
 of the cubic pencil below and Routh tests (:mod:`kdm_sweep.numerics.hurwitz`).
 
@@ -42,7 +42,7 @@ from .base import Controller, Point
 __all__ = ["Force", "force_admittance", "force_residue0", "force_markov", "force_modal_factors",
            "modal_closed_forms", "force_hermitian_modal", "force_nu", "force_nu_fast", "force_nu_reference",
            "force_passivity", "force_passivity_fast", "force_passivity_reference", "force_state_matrix",
-           "force_pencil", "force_charpoly", "force_abscissa_class"]
+           "force_pencil", "force_pencil_lists", "force_charpoly", "force_abscissa_class"]
 
 
 # --------------------------------------------------------------------------- admittance
@@ -104,7 +104,7 @@ def _nu_fast(modal, J, omega):
 
 
 def force_nu_fast(J, M, B, Kp, Ki, S, omega):
-    """``(ν(ω), verified)`` by the structured path (n <= 3; otherwise eigvalsh, verified).
+    """``(ν(ω), verified)`` by the structured path (n <= 5; otherwise eigvalsh, verified).
 
     ``H`` has a zero ``(6-n)`` block in the basis of ``range(J)``; extremes by Laguerre
     on ``det(x² I - x A - G)`` + Newton on the Schur complement, no eigen-decomposition;
@@ -120,7 +120,7 @@ def force_nu_reference(J, M, B, Kp, Ki, S, omega):
 
 def force_nu(J, M, B, Kp, Ki, S, omega):
     """``ν(ω)`` of ``Y_w`` (32): the structured path where its inertia check certifies it
-    (n <= 3), else ``eigvalsh``. (Per point both are evaluated; the sweep avoids that
+    (n <= 5), else ``eigvalsh``. (Per point both are evaluated; the sweep avoids that
     with :func:`force_passivity_fast` and a batch-level fallback.)"""
     nu, ok = force_nu_fast(J, M, B, Kp, Ki, S, omega)
     return jnp.where(jnp.all(ok), nu, force_nu_reference(J, M, B, Kp, Ki, S, omega))
@@ -168,37 +168,21 @@ def force_state_matrix(J, M, B, Kp, Ki, S, r, K_e, D_e):
     ])
 
 
-def _cross_rows(r, V):
-    """``r × v`` for every column ``v`` of the 3 x k list-matrix ``V``."""
-    k = range(len(V[0]))
-    return [[r[1] * V[2][j] - r[2] * V[1][j] for j in k],
-            [r[2] * V[0][j] - r[0] * V[2][j] for j in k],
-            [r[0] * V[1][j] - r[1] * V[0][j] for j in k]]
-
-
-def _pencil_lists(J, M, B, Kp, Ki, S, r, K_e, D_e, one=None):
+def force_pencil_lists(J, M, B, Kp, Ki, S, r, K_e, D_e, one=None):
     """The pencil's coefficients ``(C0, C1, C2, C3)`` as nested lists of scalars (the
     form :mod:`kdm_sweep.numerics.hurwitz` works on: elementwise arithmetic only)."""
     keep = (lambda t: t) if one is None else (lambda t: hurwitz.materialise(t, one))
     J, M, B, Kp, Ki, S, K_e, D_e = map(hurwitz.as_lists, (J, M, B, Kp, Ki, S, K_e, D_e))
-    r = [r[i] for i in range(3)]
-    # T(r) V = [V_lin - r × V_ang; V_ang];  T(r)^T W = [W_lin; r × W_lin + W_ang]
-    cr = _cross_rows(r, J[3:])
-    Jc = [[a - b for a, b in zip(J[i], cr[i])] for i in range(3)] + J[3:]
-    JT, JcT = hurwitz.lists_transpose(J), hurwitz.lists_transpose(Jc)
+    JT = hurwitz.lists_transpose(J)
 
-    def gains(E):
-        X = keep(hurwitz.lists_matmul(E, Jc))
-        cx = _cross_rows(r, X[:3])
-        Z = X[:3] + [[a + b for a, b in zip(X[3 + i], cx[i])] for i in range(3)]
-        W = keep(hurwitz.lists_matmul(S, Z))
-        return hurwitz.lists_matmul(JcT, X), keep(hurwitz.lists_matmul(JT, W))  # G_a = J_c^T E J_c, G_m = J^T S T^T E J_c
+    def gains(E):  # G_a = J_c^T E J_c, G_m = J^T S T^T E J_c
+        return env.contact_gain_lists(J, r, E, lambda Z: keep(hurwitz.lists_matmul(JT, keep(hurwitz.lists_matmul(S, Z)))),
+                                      keep)
 
     Ga, Gm = gains(K_e)
     GaD, GmD = gains(D_e)
-    C = (hurwitz.lists_matmul(Ki, Gm), hurwitz.lists_add(hurwitz.lists_add(Ga, hurwitz.lists_matmul(Kp, Gm)), hurwitz.lists_matmul(Ki, GmD)),
-         hurwitz.lists_add(hurwitz.lists_add(B, GaD), hurwitz.lists_matmul(Kp, GmD)))
-    return keep(C) + (M,)
+    mm, add = hurwitz.lists_matmul, hurwitz.lists_add
+    return env.pi_pencil_lists(M, add(Ga, mm(Kp, Gm)), add(add(B, GaD), mm(Kp, GmD)), Ki, Gm, GmD, keep)
 
 
 def force_pencil(J, M, B, Kp, Ki, S, r, K_e, D_e):
@@ -206,26 +190,28 @@ def force_pencil(J, M, B, Kp, Ki, S, r, K_e, D_e):
     (n x n arrays): ``C0 = Ki G_m``, ``C1 = G_a + Kp G_m + Ki G_m^D``,
     ``C2 = B + G_a^D + Kp G_m^D``, ``C3 = M``."""
     return tuple(jnp.stack([jnp.stack(row) for row in C])
-                 for C in _pencil_lists(J, M, B, Kp, Ki, S, r, K_e, D_e))
+                 for C in force_pencil_lists(J, M, B, Kp, Ki, S, r, K_e, D_e))
 
 
 def force_charpoly(J, M, B, Kp, Ki, S, r, K_e, D_e):
     """Monic characteristic polynomial of :func:`force_state_matrix`: ``3n + 1`` real
     coefficients, highest degree first (the order of ``np.poly``)."""
     one = hurwitz.opaque_one(J[0, 0])  # materialised minors: also ~3x faster to compile
-    C = _pencil_lists(J, M, B, Kp, Ki, S, r, K_e, D_e, one)
+    C = force_pencil_lists(J, M, B, Kp, Ki, S, r, K_e, D_e, one)
     n = len(C[0])
     c = hurwitz.poly_det([[[C[k][i][j] for k in range(4)] for j in range(n)] for i in range(n)], one=one)
     return jnp.stack([x / c[-1] for x in c[::-1]])
 
 
-def force_abscissa_class(J, M, B, Kp, Ki, S, r, K_e, D_e, eps_rel=env.EPS_REL):
+def force_abscissa_class(J, M, B, Kp, Ki, S, r, K_e, D_e, eps_rel=env.EPS_REL, certify=False):
     """``(α, max|λ|, class)`` of :func:`force_state_matrix`, with the meaning of
     ``env.spectral_abscissa`` and ``env.stability_class`` (int8: 0 stable, 1 marginal,
-    2 unstable). One point, no LAPACK: apply ``jax.vmap`` / ``jax.jit`` outside
-    (``eps_rel`` may be a traced scalar). Accuracy and speed: :mod:`~kdm_sweep.numerics.hurwitz`."""
+    2 unstable); with ``certify``, ``verified`` last (False: recompute with ``eig``).
+    One point, no LAPACK: apply ``jax.vmap`` / ``jax.jit`` outside (``eps_rel`` may be
+    a traced scalar). Accuracy and speed: :mod:`~kdm_sweep.numerics.hurwitz`."""
     one = hurwitz.opaque_one(J[0, 0])
-    return hurwitz.pencil_abscissa_class(_pencil_lists(J, M, B, Kp, Ki, S, r, K_e, D_e, one), eps_rel, one)
+    return hurwitz.pencil_abscissa_class(force_pencil_lists(J, M, B, Kp, Ki, S, r, K_e, D_e, one), eps_rel, one,
+                                         certify)
 
 
 # --------------------------------------------------------------------------- the kind
@@ -247,7 +233,7 @@ class Force(Controller):
         return pi_realisation(p.M, p.B, p.Ki, jnp.zeros_like(p.M), p.J.T + p.Kp @ JtS, JtS, p.J)
 
     def nu_function(self, p: Point, fast: bool = True):
-        """The structured, certified ν of :mod:`kdm_sweep.numerics.spectral` (n <= 3)."""
+        """The structured, certified ν of :mod:`kdm_sweep.numerics.spectral` (n <= 5)."""
         if not fast or p.J.shape[1] > spectral.MAX_N:
             return super().nu_function(p, fast)
         blocks = spectral.force_block_factors(force_modal_factors(p.J, p.M, p.B, p.Kp, p.Ki, p.S), p.J)
@@ -266,9 +252,9 @@ class Force(Controller):
     def state_matrix(self, p: Point, r, K_e, D_e):
         return force_state_matrix(p.J, p.M, p.B, p.Kp, p.Ki, p.S, r, K_e, D_e)
 
-    def closed_loop(self, p: Point, r, K_e, D_e):
-        alpha, _, cls = force_abscissa_class(p.J, p.M, p.B, p.Kp, p.Ki, p.S, r, K_e, D_e)
-        return alpha, cls
+    def pencil(self, p: Point, r, K_e, D_e, one=None):
+        """The cubic pencil of the module docstring."""
+        return force_pencil_lists(p.J, p.M, p.B, p.Kp, p.Ki, p.S, r, K_e, D_e, one)
 
     def lapack_free(self, stage: str, n: int) -> bool:
-        return stage == "closed_loop" or (stage == "passivity" and n <= spectral.MAX_N)
+        return super().lapack_free(stage, n) or (stage == "passivity" and n <= spectral.MAX_N)

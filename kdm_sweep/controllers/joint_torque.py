@@ -22,7 +22,7 @@ from ..numerics import smallmat
 from ..physics import passivity as pas
 from ..physics.admittance import pi_compensator, pi_realisation
 from .base import Controller, Point
-from .force import (force_abscissa_class, force_hermitian_modal, force_modal_factors, force_state_matrix,
+from .force import (force_hermitian_modal, force_modal_factors, force_pencil_lists, force_state_matrix,
                     modal_closed_forms)
 
 __all__ = ["JointTorque", "joint_torque_admittance", "joint_torque_residue0", "joint_torque_markov",
@@ -107,9 +107,6 @@ class JointTorque(Controller):
     def state_matrix(self, p: Point, r, K_e, D_e):
         return force_state_matrix(p.J, p.M, p.B, p.Kp, p.Ki, jnp.eye(6), r, K_e, D_e)
 
-    def closed_loop(self, p: Point, r, K_e, D_e):
-        alpha, _, cls = force_abscissa_class(p.J, p.M, p.B, p.Kp, p.Ki, jnp.eye(6), r, K_e, D_e)
-        return alpha, cls
-
-    def lapack_free(self, stage: str, n: int) -> bool:
-        return stage == "closed_loop"
+    def pencil(self, p: Point, r, K_e, D_e, one=None):
+        """The force loop's cubic pencil with ``S = I``."""
+        return force_pencil_lists(p.J, p.M, p.B, p.Kp, p.Ki, jnp.eye(6), r, K_e, D_e, one)

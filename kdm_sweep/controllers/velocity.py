@@ -18,12 +18,14 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from ..numerics import hurwitz
 from ..physics import environment as env
 from ..physics import passivity as pas
 from ..physics.admittance import pi_realisation, quadratic_poles
 from .base import Controller, Point
 
 __all__ = ["Velocity", "velocity_admittance", "velocity_poles", "velocity_markov", "velocity_state_matrix",
+           "velocity_pencil_lists",
            "velocity_closed_forms", "velocity_passivity"]
 
 
@@ -49,6 +51,17 @@ def velocity_state_matrix(J, M, B, Kp, Ki, r, K_e, D_e):
     Minv = jnp.linalg.inv(M)
     return jnp.block([[jnp.zeros((n, n)), jnp.eye(n)],
                       [-Minv @ (Ki + Ga), -Minv @ (B + Kp + GaD)]])
+
+
+def velocity_pencil_lists(J, M, B, Kp, Ki, r, K_e, D_e, one=None):
+    """``(C0, C1, C2) = (Ki + G_a, B + Kp + G_a^D, M)`` as nested lists:
+    ``det(λI - A) = det(λ² M + λ C1 + C0) / det M`` for :func:`velocity_state_matrix`."""
+    keep = (lambda t: t) if one is None else (lambda t: hurwitz.materialise(t, one))
+    J, M, B, Kp, Ki, K_e, D_e = map(hurwitz.as_lists, (J, M, B, Kp, Ki, K_e, D_e))
+    Ga, _ = env.contact_gain_lists(J, r, K_e, keep=keep)
+    GaD, _ = env.contact_gain_lists(J, r, D_e, keep=keep)
+    add = hurwitz.lists_add
+    return keep((add(Ki, Ga), add(add(B, Kp), GaD))) + (M,)
 
 
 def velocity_closed_forms(J, M, B, Kp, Ki):
@@ -81,3 +94,7 @@ class Velocity(Controller):
 
     def state_matrix(self, p: Point, r, K_e, D_e):
         return velocity_state_matrix(p.J, p.M, p.B, p.Kp, p.Ki, r, K_e, D_e)
+
+    def pencil(self, p: Point, r, K_e, D_e, one=None):
+        """``P(λ) = λ² M + λ (B + Kp + G_a^D) + Ki + G_a`` (``x = [Δq; q̇]``)."""
+        return velocity_pencil_lists(p.J, p.M, p.B, p.Kp, p.Ki, r, K_e, D_e, one)

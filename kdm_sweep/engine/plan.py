@@ -152,6 +152,12 @@ class Plan:
         b = min(chunk, ndev * per_dev, self.cfg.chunk_size)
         return max(ndev, b // ndev * ndev)  # the sharded point axis: a multiple of the devices
 
+    def call_size(self, stage: st.Stage) -> int:
+        """Points per call of a chunk: :meth:`batch` (or the chunk), a multiple of the devices."""
+        ndev = jax.local_device_count()
+        chunk, _ = self.bounds(stage)
+        return -(-(self.batch(stage) or chunk) // ndev) * ndev
+
     def keep(self, stage: st.Stage, defined):
         """Flat indices -> bool: the points of a ``defined_only`` stage where Assumption 1
         holds (``defined``: (configuration, selection)); elsewhere they are undefined and
@@ -177,9 +183,7 @@ class Plan:
         key = (stage.name, id(inputs))
         if self._placed.get(stage.name, (None,))[0] != key:  # groups to the device once per stage
             self._placed[stage.name] = (key, gk.put(self.groups(stage, kin, prior)), inputs)
-        ndev = jax.local_device_count()
-        batch = -(-(self.batch(stage) or chunk) // ndev) * ndev
-        return eval_grid(gk, self._placed[stage.name][1], start, stop, batch, self.keep(stage, defined))
+        return eval_grid(gk, self._placed[stage.name][1], start, stop, self.call_size(stage), self.keep(stage, defined))
 
     # the result -------------------------------------------------------------
     def variable_shape(self, stage: st.Stage) -> tuple[int, ...]:

@@ -9,7 +9,7 @@ configuration × gains       prop2_analytic, prop2_numeric, prop2_margin; the ki
                             (damping_velocity with (50): prop5_exact, prop5_margin)
 conf × gains × selection    passivity_index_grid, passivity_omega_grid, passive_grid (the ω grid)
 conf × gains × selection    passivity_index, passivity_omega, passive, passive_certified (exact)
- … × contact × stiffness    spectral_abscissa, stability_class
+ … × contact × stiffness    spectral_abscissa, stability_class (certified fast path, eig fallback)
 ==========================  ==============================================
 
 A :class:`Stage` carries its axis groups, its per-point kernel (and the fallback of a
@@ -228,15 +228,17 @@ def passivity_exact(cfg, omega) -> Stage:
 
 
 def closed_loop(cfg) -> Stage:
-    """The closed loop with the spring/damper at each contact (SPEC §5)."""
+    """The closed loop with the spring/damper at each contact (SPEC §5): the kind's certified
+    fast path (:meth:`~kdm_sweep.controllers.Controller.closed_loop_fast`), ``eig`` at the
+    points it does not certify."""
     ctrl = cfg.controller
     De = env.environment_matrix(cfg.damping, cfg.rotational_damping)
 
-    def kernel(kin: Kinematics, g, S, ci, k):
-        Ke = env.environment_matrix(k, cfg.rotational_stiffness)
-        return ctrl.closed_loop(point(kin.J, kin.M, g, S), kin.r[ci], Ke, De)
+    def args(kin: Kinematics, g, S, ci, k):
+        return point(kin.J, kin.M, g, S), kin.r[ci], env.environment_matrix(k, cfg.rotational_stiffness), De
 
-    return Stage("closed_loop", ("config", "gains", "selection", "contact", "stiffness"), kernel,
+    return Stage("closed_loop", ("config", "gains", "selection", "contact", "stiffness"),
+                 lambda *a: ctrl.closed_loop_fast(*args(*a)), fallback=lambda *a: ctrl.closed_loop_reference(*args(*a)),
                  lapack_free=ctrl.lapack_free("closed_loop", cfg.n), defined_only=True, variables=(
                      VariableSpec("spectral_abscissa", 0, attrs={"long_name": "max Re eig(A)", "units": "1/s"},
                                   masked=True),

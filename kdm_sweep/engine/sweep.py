@@ -77,23 +77,38 @@ def run_sweep(cfg: SweepConfig, progress: bool | None = None, store=None, execut
     """Compute every quantity of a sweep (SPEC §5-6, §8).
 
     ``store``: a :class:`kdm_sweep.engine.checkpoint.ChunkStore` (finished chunks are read
-    from it and new ones written to it); ``executor``: where chunks run (default: this
-    process; :class:`kdm_sweep.engine.distributed.DaskExecutor` for a cluster).
+    from it and new ones written to it); ``executor``: where chunks run (default: a
+    :class:`kdm_sweep.engine.watchdog.WatchdogExecutor`, closed at the end: LAPACK-free
+    stages in this process; LAPACK stages, if they have 8 or more chunks in all, in
+    worker processes with hang recovery (docs/watchdog.md); ``KDM_SWEEP_WATCHDOG=off``
+    or a :class:`LocalExecutor`: all in this process;
+    :class:`kdm_sweep.engine.distributed.DaskExecutor` for a cluster).
     """
     runtime.ensure()
     t0 = time.perf_counter()
     plan = Plan(cfg)
-    executor = executor or LocalExecutor()
-    bar = Progress(plan.total_points(), progress)
-    out = {}
-    inputs = None
-    for stage in plan.stages:
-        bar.stage(stage.name)
-        here = inputs if stage.prior is None else StageInputs(out["kinematics"], out["conditions"][0], out[stage.prior])
-        out[stage.name] = _run_stage(plan, stage, here, executor, store, bar)
-        if stage.name == "kinematics":
-            inputs = StageInputs(out["kinematics"])
-        elif stage.name == "conditions":
-            inputs = StageInputs(out["kinematics"], out["conditions"][0])
-    bar.close()
+    own = executor is None
+    if own:
+        from .watchdog import default_executor
+
+        executor = default_executor()
+    try:
+        if hasattr(executor, "start"):
+            executor.start(plan)  # e.g. worker processes, whose start-up overlaps the first stages
+        bar = Progress(plan.total_points(), progress)
+        out = {}
+        inputs = None
+        for stage in plan.stages:
+            bar.stage(stage.name)
+            here = inputs if stage.prior is None else StageInputs(out["kinematics"], out["conditions"][0],
+                                                                  out[stage.prior])
+            out[stage.name] = _run_stage(plan, stage, here, executor, store, bar)
+            if stage.name == "kinematics":
+                inputs = StageInputs(out["kinematics"])
+            elif stage.name == "conditions":
+                inputs = StageInputs(out["kinematics"], out["conditions"][0])
+        bar.close()
+    finally:
+        if own and hasattr(executor, "close"):
+            executor.close()
     return build_result(plan, out, {"compute_s": time.perf_counter() - t0, **bar.timings})

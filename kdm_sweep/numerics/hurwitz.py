@@ -58,6 +58,25 @@ Class and abscissa (:func:`poly_abscissa_class`):
    halve falls back to bisection). The result is clipped to the bracket, which
    always contains α (every point is classified by the Hurwitz test). Per system:
    2 + 32 Routh tests, 2 dual Routh evaluations, 16 Graeffe steps.
+6. *Certificate* (``certify=True``, :func:`_certified`). The char-poly route is only
+   as good as the conditioning of the rightmost root as a function of the
+   coefficients: a k-fold cluster (the n integral modes of a stiff, lightly damped
+   loop bunch near ``-ki/(1 + kp)``) moves by ~u^(1/k) of the root scale (1.7e-4
+   absolute seen at n = 5), where eig, backward stable in A, keeps it at ~u. So each
+   coefficient is perturbed by ``NOISE_U · m_k`` (``m_k`` the cancellation bound of
+   step 1) with the sign patterns ``s_k = ±1`` and ``±(-1)^k`` (the worst case to
+   first order for a real root on either side of 0), and α is *verified* when every
+   perturbed polynomial is Hurwitz at ``α + tol`` and not at ``α - tol``, ``tol =
+   VERIFY_REL · max(1, max|λ|)``, and α is farther than ``tol`` from ``±ε`` (the class
+   is then the truth's); with deflated zero roots and α = 0 the test is that the
+   other roots stay left of ``-tol``. 8 more Routh tests (one loop). Callers
+   recompute the unverified points with eig. ``NOISE_U = 4u`` is calibrated: the
+   permanent bound is loose by orders of magnitude for clustered small roots, and on
+   1,152 youBot points (n = 5, 118 of them off by more than 1e-9 max(1, max|λ|)) no
+   accepted α was off by more than 3.4e-12 max(1, max|λ|) for 1u..64u; 4u flags
+   184 (64u: 268). Tests: tests/test_hurwitz.py (constructed clusters, both sides of
+   the threshold), tests/test_cluster_accuracy.py (an independent Pinocchio + NumPy
+   oracle on the youBot, the cluster point of the report included).
 
 Accuracy, measured (``tests/test_hurwitz.py`` asserts it with margin). Full W2 of
 SPEC §10 (172,032 systems, ``max|λ|`` 46..73): classes identical to the eig path and
@@ -108,7 +127,7 @@ from jax import lax
 __all__ = [
     "poly_abscissa_class", "pencil_abscissa_class", "pencil_charpoly", "poly_det", "opaque_one", "materialise",
     "as_lists", "lists_matmul", "lists_add", "lists_transpose",
-    "STABLE", "MARGINAL", "UNSTABLE", "EPS_REL", "DEFLATE_TOL", "GRAEFFE_STEPS", "BISECTION_STEPS", "NEWTON_STEPS",
+    "STABLE", "MARGINAL", "UNSTABLE", "EPS_REL", "DEFLATE_TOL", "VERIFY_REL", "NOISE_U", "GRAEFFE_STEPS", "BISECTION_STEPS", "NEWTON_STEPS",
 ]
 
 STABLE, MARGINAL, UNSTABLE = 0, 1, 2  # the class of a polynomial's roots (SPEC §5)
@@ -118,6 +137,8 @@ DEFLATE_TOL = 1e-13
 GRAEFFE_STEPS = 16   # a multiple of _RENORM
 BISECTION_STEPS = 32
 NEWTON_STEPS = 1     # Newton evaluations after the one at the Hurwitz end
+VERIFY_REL = 5e-10   # certified |Δα| / max(1, max|λ|) of a verified abscissa (ε: 1e-9)
+NOISE_U = 4 * 2.0**-53  # rounding of a char-poly coefficient, relative to its cancellation bound (calibrated, notes 6)
 _RENORM = 4          # Graeffe steps between renormalisations
 _RESCALE = 1         # Routh rows between power-of-two rescalings: every 3 rows let entries
                      # reach 2^-1021 for n = 4 (random systems); every row: >= 2^-218
@@ -313,7 +334,8 @@ def _routh(b, db=None):
     ``Σ_k (c_k'/c_k - g_k'/g_k)`` with ``(g'/g)_{k+1} = (g'/g)_{k-1} + c_k'/c_k``
     (forward mode; ``s_k`` is piecewise constant). The products themselves
     under/overflow for N = 12 with roots over a few decades (1e-183 seen); their
-    log-derivatives do not."""
+    log-derivatives do not.
+"""
     N = len(b) - 1
     dual = db is not None
     prev, cur = list(b[0::2]), list(b[1::2])
@@ -424,16 +446,54 @@ def _graeffe_max_modulus(b, one, steps=GRAEFFE_STEPS):
     return materialise(jnp.where(logE < -600.0, 0.0, out), one)
 
 
+# --------------------------------------------------------------------------- the certificate
+def _zeros_to_minus_one(a, d):
+    """``p(μ) (1 + μ)^d / μ^d`` for the ascending ``a`` whose ``d`` (traced) lowest
+    coefficients are exact zeros: ``a_k <- a_k + a_{k+1}``, d times (exact additions)."""
+    N = len(a) - 1
+    for j in range(N):
+        nv = [a[k] + a[k + 1] for k in range(N)] + [a[N]]
+        a = [jnp.where(j < d, x, y) for x, y in zip(nv, a)]
+    return a
+
+
+def _certified(a, noise, d, sigma, tol, zero_abscissa):
+    """Module notes, 6: the abscissa ``σ`` of the scaled polynomial ``a`` (ascending,
+    ``d`` deflated zero roots) holds to ``tol`` for the perturbed polynomials
+    ``a ± noise·s`` with the sign patterns ``s_k = 1`` and ``s_k = (-1)^k``: each is
+    Hurwitz at ``σ + tol`` and not at ``σ - tol``; where ``zero_abscissa`` (α = 0 by
+    the deflated roots) each is Hurwitz at ``-tol`` (the other roots stay left of 0).
+    One loop over the 8 tests (one compiled Routh test)."""
+    upper = jnp.where(zero_abscissa, -tol, sigma + tol)
+
+    def test(j, ok):
+        sign = 1.0 - 2.0 * (j // 4).astype(jnp.float64)
+        alt = (j // 2) % 2 == 1
+        pert = [jnp.where(k < d, 0.0, x + jnp.where(alt & (k % 2 == 1), -sign, sign) * e)
+                for k, (x, e) in enumerate(zip(a, noise))]
+        q = _zeros_to_minus_one(pert, d)[::-1]
+        below = j % 2 == 1  # the test at σ - tol: must fail
+        h = _hurwitz(q, jnp.where(below, sigma - tol, upper))
+        return ok & jnp.where(below, zero_abscissa | ~h, h)
+
+    return lax.fori_loop(0, 8, test, jnp.ones(jnp.shape(sigma), bool))
+
+
 # --------------------------------------------------------------------------- class and abscissa
 def poly_abscissa_class(c, mag=None, eps_rel=EPS_REL, deflate_tol=DEFLATE_TOL,
                         bisection_steps=BISECTION_STEPS, newton_steps=NEWTON_STEPS,
-                        graeffe_steps=GRAEFFE_STEPS, one=None):
-    """``(α, max|λ|, class)`` of the roots of a real polynomial (module notes, 1-5).
+                        graeffe_steps=GRAEFFE_STEPS, one=None, certify=False, verify_rel=None):
+    """``(α, max|λ|, class)`` of the roots of a real polynomial (module notes, 1-5);
+    with ``certify`` also ``verified`` (module notes, 6: α within
+    ``verify_rel · max(1, max|λ|)`` of the roots of every polynomial within the
+    coefficients' rounding bound, and the class theirs; needs ``mag``).
 
     ``c``: ascending coefficients (list of scalars or 1-D array), ``c[-1] != 0``.
     ``mag``: same layout, a bound of the terms that cancel in each coefficient (the
     permanent of ``|P|``); None switches the zero-root deflation off. ``one``: see
     :func:`materialise` (computed from ``c`` when None)."""
+    if certify and mag is None:
+        raise ValueError("certify needs the cancellation bound mag")
     c = [c[k] for k in range(len(c))]
     N = len(c) - 1
     if one is None:
@@ -454,14 +514,15 @@ def poly_abscissa_class(c, mag=None, eps_rel=EPS_REL, deflate_tol=DEFLATE_TOL,
     t = jnp.round(jnp.log2(jnp.where(lam > 0, lam, 1.0)))
     rho, inv = materialise(_pow2(t), one), _pow2(-t)
     f = inv
+    noise = [None] * N
     for k in range(N - 1, -1, -1):
         a[k] = a[k] * f
+        if certify:
+            noise[k] = (NOISE_U * f) * (mag[k] / jnp.abs(lead))
         f = f * inv
+    deflated = list(a)  # the scaled polynomial, zero roots still at 0
     # the d deflated zero roots -> μ = -1: p <- p (1 + μ) / μ, i.e. a_k <- a_k + a_{k+1}
-    for j in range(N):
-        nv = [a[k] + a[k + 1] for k in range(N)] + [a[N]]
-        a = [jnp.where(j < d, x, y) for x, y in zip(nv, a)]
-    q = materialise(a[::-1], one)
+    q = materialise(_zeros_to_minus_one(a, d)[::-1], one)
 
     eps = eps_rel * jnp.maximum(1.0, lam)
     e = materialise(eps / rho, one)
@@ -508,13 +569,19 @@ def poly_abscissa_class(c, mag=None, eps_rel=EPS_REL, deflate_tol=DEFLATE_TOL,
         alpha = jnp.clip(hi - jnp.where(z >= 0, z, 0.0), lo, hi)
     else:
         alpha = 0.5 * (lo + hi)
+    if certify:
+        tol = (VERIFY_REL if verify_rel is None else verify_rel) * jnp.maximum(1.0, lam) / rho
+        zero_abscissa = zeros & (cls == MARGINAL)
+        ok = _certified(deflated, noise + [jnp.zeros_like(alpha)], d, alpha, tol, zero_abscissa)
+        # the class is then that of the truth
+        ok = ok & (zero_abscissa | ((jnp.abs(alpha - e) > tol) & (jnp.abs(alpha + e) > tol)))
     # with deflated zero roots α = max(0, α of the others); only a marginal class needs it
     alpha = jnp.where(zeros & (cls == MARGINAL), jnp.maximum(alpha, 0.0), alpha) * rho
     # non-finite input: NaN and marginal, as stability_class(NaN, NaN) gives
     finite = jnp.isfinite(_sum(q)) & jnp.isfinite(lam)
     nan = jnp.full_like(alpha, jnp.nan)
-    return (jnp.where(finite, alpha, nan), jnp.where(finite, lam, nan),
-            jnp.where(finite, cls, jnp.int8(MARGINAL)))
+    out = (jnp.where(finite, alpha, nan), jnp.where(finite, lam, nan), jnp.where(finite, cls, jnp.int8(MARGINAL)))
+    return out + (ok | ~finite,) if certify else out
 
 
 def pencil_charpoly(C, one=None):
@@ -523,10 +590,11 @@ def pencil_charpoly(C, one=None):
     return _charpoly_lists(C, one)
 
 
-def pencil_abscissa_class(C, eps_rel=EPS_REL, one=None):
+def pencil_abscissa_class(C, eps_rel=EPS_REL, one=None, certify=False):
     """``(α, max|λ|, class)`` of the roots of ``det P(λ)`` (:func:`poly_abscissa_class`
-    with the permanent bound of :func:`pencil_charpoly` for the zero-root deflation)."""
+    with the permanent bound of :func:`pencil_charpoly` for the zero-root deflation);
+    with ``certify``, ``verified`` last (module notes, 6)."""
     if one is None:
         one = opaque_one(C[-1][0][0])
     c, mag = _charpoly_lists(C, one)
-    return poly_abscissa_class(c, mag, eps_rel, one=one)
+    return poly_abscissa_class(c, mag, eps_rel, one=one, certify=certify)

@@ -12,28 +12,38 @@ Schur complement of the zero block, for ``x ≠ 0``::
     det(x I - H') = x^(6 - 2n) q(x),   q(x) = det(x² I - x A - G),   G = C Cᴴ ⪰ 0,
 
 a real-rooted polynomial of degree ``2n`` (n ≤ 3) whose roots are the eigenvalues of
-``H`` other than the ``6 - 2n`` structural zeros. (``C = 0`` exactly when ``S`` maps
-``range(J)`` into itself, Prop. 3.)
+``H`` other than the ``6 - 2n`` structural zeros. For n = 4, 5, ``G`` has rank
+``<= 6 - n < n`` and ``q`` a ``(2n - 6)``-fold structural root 0: the polynomial is then
+the sextic ``p(x) = q(x) / x^(2n - 6) = det(x I - H')`` (its coefficients from power sums,
+:func:`_charpoly6`). (``C = 0`` exactly when ``S`` maps ``range(J)`` into itself, Prop. 3.)
 
 The extremes, per point, without an eigen-decomposition (SPEC §10, issue 6):
 
 1. scale: ``s = ||H||_F = sqrt(||A||_F² + 2 tr G)``;
-2. *Laguerre's method* on ``q(x)`` (top root) and ``q(-x)`` (bottom root) from the
-   Laguerre-Samuelson bound ``μ + σ sqrt(2n - 1)`` of the roots (``Σ r = tr A``,
-   ``Σ r² = s²``). For a real-rooted polynomial started outside its roots it converges
-   monotonically and cubically to the extreme root (linearly, ratio <= 0.42 for
-   ``2n = 6``, at a cluster); stopped at a step <= 1e-8 s;
+2. *Laguerre's method* on ``q(x)`` (top root) and ``q(-x)`` (bottom root) (n = 4, 5:
+   on ``p``) from the Laguerre-Samuelson bound ``μ + σ sqrt(N - 1)`` of its N = 2n
+   (n = 4, 5: 6) roots (``Σ r = tr A``, ``Σ r² = s²``). For a real-rooted polynomial
+   started outside its roots it converges monotonically and cubically to the extreme
+   root (linearly, ratio <= 0.42 for ``N = 6``, at a cluster); stopped at a step
+   <= 1e-8 s, or where ``|q|`` is down to the noise of its coefficients;
 3. *Newton polish* on ``log det(x I - H')`` evaluated from the n × n Schur complement
-   ``F(x) = x I - A - G/x`` and its adjugate,
-   ``d/dx log q = n/x + tr(F⁻¹ (I + G/x²))``. Unlike the coefficients of ``q`` this is
-   backward stable in ``H`` (error ~ ε s, like LAPACK) for clustered spectra too;
+   ``F(x) = x I - A - G/x``: n <= 3 by its adjugate,
+   ``d/dx log q = n/x + tr(F⁻¹ (I + G/x²))``; n = 4, 5 by the pivots ``d_k`` of
+   ``F = L D Lᴴ``, ``d/dx log p = (6 - n)/x + Σ d_k'/d_k`` (forward mode; from above
+   ``λ_max`` ``F ≻ 0``, a Cholesky factorisation). Unlike the coefficients of ``q`` this
+   is backward stable in ``H`` (error ~ ε s, like LAPACK) for clustered spectra too;
 4. a zero cluster (``C = 0``, ``A ⪰ 0``: λ_min = 0 with multiplicity ``6 - n``, where
    Laguerre is only linear) is recognised by an inertia test: if
-   ``F_-(τ) = τ I + A - G/τ ≻ 0`` (leading minors) then ``λ_min ∈ (-τ s, 0]`` and
+   ``F_-(τ) = τ I + A - G/τ ≻ 0`` (``LDLᴴ`` pivots) then ``λ_min ∈ (-τ s, 0]`` and
    λ_min := 0 (``τ = 1e-14``); the same test from above for ``λ_max``.
 
-Measured against ``numpy.linalg.eigvalsh`` in tests/test_spectral.py. ``n >= 4``
-is not handled here (the callers keep the LAPACK path).
+The ``*_checked`` variants certify each result by two more inertia tests
+(:func:`_verified`): ``|Δλ| <= VERIFY_TOL s`` or ``verified`` False (the callers then
+use ``eigvalsh``).
+
+Measured against ``numpy.linalg.eigvalsh`` in tests/test_spectral.py (n = 1 .. 5).
+All of it is unrolled elementwise arithmetic on per-point scalars (n <= 5 =
+``MAX_N``): no LAPACK call and no batched small dot in the compiled kernels.
 """
 
 from __future__ import annotations
@@ -44,14 +54,15 @@ import jax.numpy as jnp
 from . import smallmat
 
 __all__ = ["MAX_N", "block_form", "block_charpoly", "block_extremes", "block_extremes_checked", "block_nu",
-           "force_nu", "force_nu_checked",
+           "force_nu", "force_nu_checked", "force_extremes_checked",
            "force_block_factors", "force_block"]
 
-MAX_N = 3
+MAX_N = 5
 TAU = 1e-14  # zero-cluster inertia test, relative to ||H||_F
 LAGUERRE_TOL = 1e-8  # relative step that ends the polynomial phase
 NEWTON_TOL = 1e-12  # relative step that ends the polish (error ≤ step, or step²/gap)
 VERIFY_TOL = 1e-10  # certified |Δλ| / ||H||_F of a verified result
+ERR_COEF = 64 * 2.2e-16  # n >= 4: coefficient error bound of p per unit of its majorant
 NOISE = 256 * 2.2e-16  # |q| below NOISE Σ|c_k||x|^k: q is rounding residue there
 LAGUERRE_MAXIT = 40  # ratio <= 0.42 at clusters: 2 -> 1e-8 in < 23 steps
 COMPACT_AFTER = 7  # Laguerre steps on the whole ω grid before compaction (mean ~5-7 on W1)
@@ -126,13 +137,197 @@ def _charpoly(A, G):
     return q[:-1]
 
 
+# -- n = 4, 5: the sextic p(x) = det(x I - H') = q(x) / x^(2n - 6) by power sums -----------
+# Complex entries are ``(re, im)`` pairs, ``im`` None where the entry is real (a diagonal
+# entry of a Hermitian matrix): no multiplications by a zero imaginary part are emitted.
+def _ent(h, i, j):
+    """Entry ``(i, j)`` of the Hermitian ``h = (d, o)``."""
+    d, o = h
+    if i == j:
+        return d[i], None
+    if i < j:
+        return o[i, j]
+    r, im = o[j, i]
+    return r, -im
+
+
+def _mul(a, b):
+    """``a b`` of two ``(re, im)`` entries."""
+    (ar, ai), (br, bi) = a, b
+    if ai is None:
+        return ar * br, (None if bi is None else ar * bi)
+    if bi is None:
+        return ar * br, ai * br
+    return ar * br - ai * bi, ar * bi + ai * br
+
+
+def _csum(terms):
+    re = sum(t[0] for t in terms)
+    ims = [t[1] for t in terms if t[1] is not None]
+    return re, (sum(ims) if ims else None)
+
+
+def _re_mul(a, b):
+    """``Re(a b)``."""
+    (ar, ai), (br, bi) = a, b
+    return ar * br if ai is None or bi is None else ar * br - ai * bi
+
+
+def _hprod(X, Y):
+    """``X Y`` as ``(d, o)`` for Hermitian ``X``, ``Y`` whose product is Hermitian (they
+    commute: ``A A²``, ``G G``): the diagonal and the upper triangle only."""
+    n = len(X[0])
+    d = [sum(_re_mul(_ent(X, i, k), _ent(Y, k, i)) for k in range(n)) for i in range(n)]
+    o = {(i, j): _csum([_mul(_ent(X, i, k), _ent(Y, k, j)) for k in range(n)])
+         for i in range(n) for j in range(i + 1, n)}
+    return d, o
+
+
+def _hdot(X, Y):
+    """``tr(X Y)`` of Hermitian ``X``, ``Y`` (real)."""
+    (dx, ox), (dy, oy) = X, Y
+    return sum(a * b for a, b in zip(dx, dy)) + 2.0 * sum(ox[k][0] * oy[k][0] + ox[k][1] * oy[k][1] for k in ox)
+
+
+def _traces(A, G, C):
+    """The traces of ``A`` and ``G`` that the power sums of :func:`_charpoly6` need (n = 4, 5):
+    ``ta[k] = tr A^k`` (k = 1..n), ``g[j] = tr(A^j G)`` (j = 0..n-1) and, for m = 6 - n = 2,
+    ``h = (tr G², tr AG², tr A²G², tr (AG)²)``. From ``C`` (n × m, ``G = C Cᴴ``) through
+    the m × m moments ``W_j = Cᴴ A^j C`` (cheaper than n × n products), else from ``G``."""
+    n = len(A[0])
+    A2 = _hprod(A, A)
+    A3 = _hprod(A, A2) if n == 5 else None
+    ta = [sum(A[0]), _hdot(A, A), _hdot(A, A2), _hdot(A2, A2)] + ([_hdot(A2, A3)] if n == 5 else [])
+    h = None
+    if C is not None:
+        m = 6 - n
+        V0 = C
+        V1 = {(i, l): _csum([_mul(_ent(A, i, k), V0[k, l]) for k in range(n)]) for i in range(n) for l in range(m)}
+        V2 = {(i, l): _csum([_mul(_ent(A, i, k), V1[k, l]) for k in range(n)]) for i in range(n) for l in range(m)}
+
+        def gram(X, Y):  # Xᴴ Y (Hermitian here: Cᴴ A^j C), diagonal and upper triangle
+            d = [sum(X[i, l][0] * Y[i, l][0] + X[i, l][1] * Y[i, l][1] for i in range(n)) for l in range(m)]
+            o = {(l, k): (sum(X[i, l][0] * Y[i, k][0] + X[i, l][1] * Y[i, k][1] for i in range(n)),
+                          sum(X[i, l][0] * Y[i, k][1] - X[i, l][1] * Y[i, k][0] for i in range(n)))
+                 for l in range(m) for k in range(l + 1, m)}
+            return d, o
+
+        W = [gram(V0, V0), gram(V0, V1), gram(V1, V1), gram(V1, V2)] + ([gram(V2, V2)] if n == 5 else [])
+        g = [sum(w[0]) for w in W]
+        if m == 2:  # tr(A^a G A^b G) = tr(W_a W_b)
+            h = (_hdot(W[0], W[0]), _hdot(W[1], W[0]), _hdot(W[2], W[0]), _hdot(W[1], W[1]))
+        return ta, g, h
+    pairs = [(i, j) for i in range(n) for j in range(n)]
+    K = {(i, j): _csum([_mul(_ent(A, i, k), _ent(G, k, j)) for k in range(n)]) for i, j in pairs}  # A G
+    g = [sum(G[0]), _hdot(A, G), _hdot(A2, G)]
+    if n == 4:
+        g.append(sum(_re_mul(_ent(A2, i, j), K[j, i]) for i, j in pairs))  # tr(A² · A G)
+        h = (_hdot(G, G), sum(_re_mul(K[i, j], _ent(G, j, i)) for i, j in pairs),
+             sum(K[k][0] * K[k][0] + K[k][1] * K[k][1] for k in pairs),  # tr(A G G A) = ||A G||_F²
+             sum(_re_mul(K[i, j], K[j, i]) for i, j in pairs))
+    else:
+        g += [_hdot(A3, G), sum(_re_mul(_ent(A3, i, j), K[j, i]) for i, j in pairs)]  # tr(A³ · A G)
+    return ta, g, h
+
+
+def _tmul(a, b, m):
+    """Product of two polynomials in ``t`` (coefficient lists, Python 0.0 = structural
+    zero) truncated at degree ``m``."""
+    out = [0.0] * (m + 1)
+    for i, x in enumerate(a):
+        for j, y in enumerate(b):
+            if i + j <= m and not _zero(x) and not _zero(y):
+                out[i + j] = out[i + j] + x * y
+    return out
+
+
+def _charpoly6(A, G, C=None, errors=False):
+    """``p(x) = det(x I - H') = q(x) / x^(2n - 6)`` for n = 4, 5 (low -> high, monic, the
+    leading 1 left implicit) by Newton's identities on the power sums
+    ``p_k = tr(H'^k) = tr(L^k)``, ``L = [[A, G], [I, 0]]`` (q's companion: H's eigenvalues
+    and 2n - 6 zeros), the words in ``A`` and ``G`` of weight k::
+
+        p1 = tr A,  p2 = tr A² + 2 tr G,  p3 = tr A³ + 3 tr AG,
+        p4 = tr A⁴ + 4 tr A²G + 2 tr G²,  p5 = tr A⁵ + 5 tr A³G + 5 tr AG²,
+        p6 = tr A⁶ + 6 tr A⁴G + 6 tr A²G² + 3 tr (AG)² + 2 tr G³.
+
+    Each sum is split by its degree j in ``G`` (``G -> t G``): ``e_k = Σ_j t^j e_k^(j)``,
+    ``e_k^(j)`` the principal k × k minors of ``H'`` with j rows in its zero m × m block,
+    so ``e_k^(j) = 0`` for ``j > m`` or ``k > n + j``. Those are set to 0 exactly (the
+    identities would leave rounding residue ~ ε there) and every other part carries an
+    error ~ ε relative to its own size: a small ``C`` (a cluster of tiny eigenvalues at 0,
+    ~ ||C||²) gives the low coefficients (``e_6 = det H'`` ~ ||C||^(2m)) to a few ulps of
+    themselves, as the determinant expansion of n <= 3 does. But ``e_k^(0) = e_k(A)`` comes
+    from the power sums of ``A`` with an error ~ ε (absolute, ``||H'||_F = 1``) also where
+    it is tiny (by interlacing, A has tiny eigenvalues when H has a cluster of 3 (n = 4)
+    or 2 (n = 5) tiny ones): with ``errors``, also bounds ``~ ε Σ |terms|`` on the error
+    of each coefficient, from the same recursion, unsigned, on majorants of the parts
+    (``a^k`` for ``tr A^k``, ``a^j g`` for ``tr A^j G``, ``a^j g²`` for the terms in ``G²``;
+    ``a = ||A||_F``, ``g = tr G``), for Laguerre's noise test: ``NOISE |c_k| + ERR_COEF
+    Σ|terms|`` (Horner's rounding and the error of c_k; against exact rational arithmetic
+    the errors measured <= 0.04 of that bound). Returns ``(c, err)`` (``err``: None
+    without ``errors``)."""
+    n = len(A[0])
+    m = 6 - n
+    ta, g, h = _traces(A, G, C)
+    # power sums as t-polynomials, only the parts the nonzero e_k^(j) use (p_i^(0), i <= n;
+    # p_i^(1), i <= n + 1; p_i^(2), i = 4..6)
+    ps = [[ta[k - 1] if k <= n else 0.0] for k in range(1, 7)]
+    for k in range(2, n + 2):
+        ps[k - 1].append(k * g[k - 2])
+    if m == 2:
+        ps[3].append(2.0 * h[0])
+        ps[4].append(5.0 * h[1])
+        ps[5] = [0.0, 0.0, 6.0 * h[2] + 3.0 * h[3]]
+    e = _newton_identities(ps, n, m, signed=True)
+    tot = [sum(x for x in ek if not _zero(x)) for ek in e]
+    c = [tot[6 - j] if j % 2 == 0 else -tot[6 - j] for j in range(6)]
+    if not errors:
+        return c, None
+    a2 = ta[1]  # ||A||_F²
+    a = jnp.sqrt(a2)
+    g0 = g[0]
+    pw = [1.0, a, a2, a2 * a, a2 * a2, a2 * a2 * a]
+    mj = [[pw[k] if k <= n else 0.0] for k in range(1, 7)]
+    for k in range(2, n + 2):
+        mj[k - 1].append(k * g0 * pw[k - 2])
+    if m == 2:
+        g2 = g0 * g0
+        mj[3].append(2.0 * g2)
+        mj[4].append(5.0 * g2 * a)
+        mj[5] = [0.0, 0.0, 9.0 * g2 * a2]
+    E = _newton_identities(mj, n, m, signed=False)
+    return c, [NOISE * jnp.abs(ck) + ERR_COEF * sum(x for x in E[6 - j] if not _zero(x)) for j, ck in enumerate(c)]
+
+
+def _zero(x):
+    return isinstance(x, float) and x == 0.0
+
+
+def _newton_identities(ps, n, m, signed):
+    """``e_k`` (k = 0..6) as t-polynomials (degree <= m) from the power sums ``ps``
+    (``k e_k = Σ_i (-1)^(i-1) e_(k-i) p_i``); unsigned: the same sums of absolute
+    values (``ps`` majorants). ``e_k^(j) = 0`` for ``k > n + j`` (structural)."""
+    e = [[1.0]]
+    for k in range(1, 7):
+        acc = [0.0] * (m + 1)
+        for i in range(1, k + 1):
+            term = _tmul(e[k - i], ps[i - 1], m)
+            sg = 1.0 if (i % 2 or not signed) else -1.0
+            acc = [a if _zero(t) else a + sg * t for a, t in zip(acc, term)]
+        e.append([0.0 if k > n + j or _zero(a) else a / k for j, a in enumerate(acc)])
+    return e
+
+
 def block_charpoly(A, G):
     """Coefficients (low -> high, real, monic) of ``q(x) = det(x² I - x A - G)``.
 
-    ``A``, ``G``: n × n Hermitian (n <= 3); the expansion of the Hermitian determinant
-    of the quadratic matrix polynomial, real on the real axis.
+    ``A``, ``G``: n × n Hermitian. n <= 3: the expansion of the Hermitian determinant of
+    the quadratic matrix polynomial (degree 2n). n = 4, 5: the sextic ``q(x) / x^(2n - 6)
+    = det(x I - H')`` (``G`` of rank <= 6 - n), by power sums (:func:`_charpoly6`).
     """
-    c = _charpoly(_herm(A), _herm(G))
+    A, G = _herm(A), _herm(G)
+    c = _charpoly(A, G) if len(A[0]) <= 3 else _charpoly6(A, G)[0]
     return jnp.stack(c + [jnp.ones_like(c[0])])
 
 
@@ -146,9 +341,11 @@ def _horner(c, x):
     return p, dp, d2
 
 
-def _laguerre(c, x, act, maxit):
+def _laguerre(c, x, act, maxit, err=None):
     """Laguerre steps toward the largest root of the monic real-rooted ``c`` from ``x``
-    above it (monotone), on the lanes where ``act``; a lane stops at a step <= tol."""
+    above it (monotone), on the lanes where ``act``; a lane stops at a step <= tol.
+    ``err`` (n >= 4): per-coefficient noise levels ``NOISE |c_k| + (the error bound of
+    c_k)``, in place of ``NOISE |c_k|`` (the leading 1 is exact)."""
     N = len(c)
 
     def body(st):
@@ -162,32 +359,39 @@ def _laguerre(c, x, act, maxit):
         # (near-)multiple root whose coefficients have split it off the real axis, where
         # a step could jump past it. Stop; the Newton polish (matrix form) finishes.
         ax = jnp.abs(x)
-        bound = jnp.ones_like(x)
-        for a in c[::-1]:
-            bound = bound * ax + jnp.abs(a)
-        good = act & jnp.isfinite(step) & (step > 0) & (jnp.abs(p) > NOISE * bound)
+        if err is None:
+            bound = jnp.ones_like(x)
+            for a in c[::-1]:
+                bound = bound * ax + jnp.abs(a)
+            noise = NOISE * bound
+        else:  # also where the coefficients' own errors reach |p| (a cluster below ~sqrt(ε))
+            noise = jnp.full_like(x, NOISE)
+            for a in err[::-1]:
+                noise = noise * ax + a
+        good = act & jnp.isfinite(step) & (step > 0) & (jnp.abs(p) > noise)
         return jnp.where(good, x - step, x), good & (step > LAGUERRE_TOL), k + 1
 
     x, act, _ = jax.lax.while_loop(lambda st: (st[2] < maxit) & jnp.any(st[1]), body, (x, act, 0))
     return x, act
 
 
-def _laguerre_top(c, x0, done):
+def _laguerre_top(c, x0, done, err=None):
     """Largest root of ``c`` from ``x0``. Over a vector of lanes (the ω grid of a point)
     the loop runs to the slowest lane, so after ``COMPACT_AFTER`` steps the (few) lanes
     still moving are gathered into a ``1/8``-width buffer and finished there."""
     act = ~done
     W = x0.shape[0] if x0.ndim == 1 else 0
     if W < 32:
-        return _laguerre(c, x0, act, LAGUERRE_MAXIT)[0]
-    x, act = _laguerre(c, x0, act, COMPACT_AFTER)
+        return _laguerre(c, x0, act, LAGUERRE_MAXIT, err)[0]
+    x, act = _laguerre(c, x0, act, COMPACT_AFTER, err)
     L = max(4, W // 8)
     idx = jnp.nonzero(act, size=L, fill_value=W)[0]
     take = [jnp.take(a, idx, mode="clip") for a in c]
-    xs, acts = _laguerre(take, jnp.take(x, idx, mode="clip"), idx < W, LAGUERRE_MAXIT - COMPACT_AFTER)
+    terr = None if err is None else [jnp.take(a, idx, mode="clip") for a in err]
+    xs, acts = _laguerre(take, jnp.take(x, idx, mode="clip"), idx < W, LAGUERRE_MAXIT - COMPACT_AFTER, terr)
     x = x.at[idx].set(xs, mode="drop")
     act = act.at[idx].set(acts, mode="drop")
-    return _laguerre(c, x, act, LAGUERRE_MAXIT)[0]  # lanes beyond the buffer (rare): 0 steps
+    return _laguerre(c, x, act, LAGUERRE_MAXIT, err)[0]  # lanes beyond the buffer (rare): 0 steps
 
 
 def _shifted(A, G, x):
@@ -223,9 +427,48 @@ def _adjugate(F, full=True):
     return ([a00, a11, a22], {(0, 1): a01, (0, 2): a02, (1, 2): a12}), det, pd
 
 
-def _dlogq(A, G, x):
-    """``d/dx log q(x) = n/x + tr(F⁻¹ (I + G/x²))``, ``F = x I - A - G/x``."""
+def _ldl_pivots(F):
+    """The pivots of ``F = L D Lᴴ`` (no pivoting) of a Hermitian ``F`` (any n), each
+    step ``F_ij -= conj(F_ki) F_kj / F_kk`` on the trailing upper triangle."""
+    d, o = F
+    n = len(d)
+    d, o = list(d), dict(o)
+    piv = []
+    for k in range(n):
+        piv.append(d[k])
+        if k == n - 1:
+            break
+        ik = 1.0 / d[k]
+        for i in range(k + 1, n):
+            ar, ai = o[k, i]
+            d[i] = d[i] - (ar * ar + ai * ai) * ik
+            for j in range(i + 1, n):
+                br, bi = o[k, j]
+                r, im = o[i, j]
+                o[i, j] = (r - (ar * br + ai * bi) * ik, im - (ar * bi - ai * br) * ik)
+    return piv
+
+
+def _dlogp(A, G, x):
+    """n = 4, 5: ``d/dx log det(x I - H') = (6 - n)/x + d/dx log det F(x)``, the latter
+    ``Σ_k d_k'/d_k`` over the ``LDLᴴ`` pivots of ``F(x)`` (forward mode). The polish runs
+    from above ``λ_max``, where ``F(x) ≻ 0``: there the pivots are those of a backward
+    stable Cholesky factorisation (the adjugate of a 4 × 4 or 5 × 5 would cost more)."""
     n = len(A[0])
+
+    def pivots(x):
+        return _ldl_pivots(_shifted(A, G, x)[0])
+
+    p, dp = jax.jvp(pivots, (x,), (jnp.ones_like(x),))
+    return (6 - n) / x + sum(b / a for a, b in zip(p, dp))
+
+
+def _dlogq(A, G, x):
+    """``d/dx log q(x) = n/x + tr(F⁻¹ (I + G/x²))``, ``F = x I - A - G/x`` (n <= 3;
+    n = 4, 5: :func:`_dlogp`, without q's structural zeros)."""
+    n = len(A[0])
+    if n > 3:
+        return _dlogp(A, G, x)
     F, ix = _shifted(A, G, x)
     (da, oa), det, _ = _adjugate(F)
     dG, oG = G
@@ -240,6 +483,11 @@ def _pd(F):
     right to rounding even for clustered eigenvalues (unlike minors/determinants)."""
     d, o = F
     n = len(d)
+    if n > 3:
+        ok = None
+        for p in _ldl_pivots(F):
+            ok = p > 0 if ok is None else ok & (p > 0)
+        return ok
     d1 = d[0]
     if n == 1:
         return d1 > 0
@@ -272,12 +520,13 @@ def _newton_top(A, G, x0, done):
     return x
 
 
-def _top(A, G, c, mean):
-    """``λ_max`` of ``[[A, C], [Cᴴ, 0]]`` with ``||H'||_F = 1``; ``c``: q's coefficients."""
+def _top(A, G, c, mean, err=None):
+    """``λ_max`` of ``[[A, C], [Cᴴ, 0]]`` with ``||H'||_F = 1``; ``c``: q's coefficients
+    (n >= 4: p's, ``err`` their error bounds)."""
     N = len(c)
     at_zero = _below(A, G, jnp.asarray(TAU))  # λ_max < τ (and >= 0): a zero cluster
     x0 = mean + jnp.sqrt(jnp.maximum((N - 1) * (1.0 / N - mean * mean), 0.0)) * (1 + 1e-12) + 1e-15
-    x = _laguerre_top(c, jnp.where(at_zero, TAU, x0), at_zero)
+    x = _laguerre_top(c, jnp.where(at_zero, TAU, x0), at_zero, err)
     x = _newton_top(A, G, x, at_zero)
     return jnp.where(at_zero, 0.0, x)
 
@@ -285,13 +534,17 @@ def _top(A, G, c, mean):
 def _verified(A, G, x):
     """``|x - λ_max(H')| <= VERIFY_TOL`` by two inertia tests (backward stable, unlike
     the coefficients of q): ``x + δ`` is above every eigenvalue and ``x - δ`` is not
-    (the latter is implied by ``λ_max >= 0`` when ``x - δ <= 0``)."""
-    up = _below(A, G, x + VERIFY_TOL)
+    (the latter is implied by ``λ_max >= 0`` when ``x - δ <= 0``). ``F(y) ≻ 0`` means
+    ``λ_max < y`` only for ``y > 0``: an ``x <= -δ`` (a root below the structural
+    ``λ_max >= 0``, reached through a cluster at 0) is never verified."""
+    hi = x + VERIFY_TOL
+    up = (hi > 0) & _below(A, G, jnp.where(hi > 0, hi, 1.0))
     lo = x - VERIFY_TOL
     return up & ((lo <= 0) | ~_below(A, G, jnp.where(lo > 0, lo, 1.0)))
 
 
-def _extremes(A, G, check=False):
+def _extremes(A, G, check=False, C=None):
+    """``C`` (n >= 4 only, optional): ``G = C Cᴴ``'s factor, ``{(i, l): (re, im)}``."""
     (dA, oA), (dG, oG) = A, G
     n = len(dA)
     s2 = sum(a * a for a in dA) + 2.0 * sum(r * r + i * i for r, i in oA.values()) + 2.0 * sum(dG)
@@ -302,11 +555,17 @@ def _extremes(A, G, check=False):
     An = ([a * iss for a in dA], {k: (r * iss, i * iss) for k, (r, i) in oA.items()})
     Gn = ([g * iss2 for g in dG], {k: (r * iss2, i * iss2) for k, (r, i) in oG.items()})
     Am = ([-a for a in An[0]], {k: (-r, -i) for k, (r, i) in An[1].items()})
-    c = _charpoly(An, Gn)
-    c_minus = [ck if k % 2 == 0 else -ck for k, ck in enumerate(c)]  # q(-x), monic (degree 2n)
-    mean = sum(An[0]) / (2 * n)
-    hi = _top(An, Gn, c, mean)
-    lo = -_top(Am, Gn, c_minus, -mean)
+    err = None
+    if n <= 3:
+        c = _charpoly(An, Gn)
+    else:
+        Cn = None if C is None else {k: (r * iss, i * iss) for k, (r, i) in C.items()}
+        c, err = _charpoly6(An, Gn, Cn, errors=True)
+    # q(-x) (n <= 3) or p(-x) (n >= 4), monic: the degree len(c) is even
+    c_minus = [ck if k % 2 == 0 else -ck for k, ck in enumerate(c)]
+    mean = sum(An[0]) / len(c)  # len(c) = 2n (n <= 3), 6: the number of roots
+    hi = _top(An, Gn, c, mean, err)
+    lo = -_top(Am, Gn, c_minus, -mean, err)
     if check:
         return s * lo, s * hi, _verified(An, Gn, hi) & _verified(Am, Gn, -lo)
     return s * lo, s * hi
@@ -318,7 +577,8 @@ def _nu(lo, hi):
 
 
 def block_extremes(A, G):
-    """``(λ_min, λ_max)`` of ``H' = [[A, C], [Cᴴ, 0]]`` from ``A`` and ``G = C Cᴴ`` (n <= 3)."""
+    """``(λ_min, λ_max)`` of ``H' = [[A, C], [Cᴴ, 0]]`` from ``A`` and ``G = C Cᴴ``
+    (n <= 5; for n = 4, 5 ``G`` must have rank <= 6 - n, as ``C Cᴴ`` has)."""
     return _extremes(_herm(A), _herm(G))
 
 
@@ -358,7 +618,10 @@ def force_block_factors(modal, J):
       so ``G = C Cᴴ = Ut D Γ(ω) D̄ Utᵀ`` with the n × n Hermitian
       ``Γ = R0 R0ᵀ + R1 R1ᵀ/ω² + j (R0 R1ᵀ - R1 R0ᵀ)/ω`` (Gram matrices, no 6 - n loop).
 
-    Returns ``(λ, T0 + T0ᵀ, T0 - T0ᵀ, T1 + T1ᵀ, T1 - T1ᵀ, R0 R0ᵀ, R1 R1ᵀ, R0 R1ᵀ - R1 R0ᵀ, Ut)``.
+    Returns ``(λ, T0 + T0ᵀ, T0 - T0ᵀ, T1 + T1ᵀ, T1 - T1ᵀ, R0 R0ᵀ, R1 R1ᵀ, R0 R1ᵀ - R1 R0ᵀ, Ut)``
+    for n <= 3. For n = 4, 5 (``R`` has ``6 - n < n`` columns) ``C`` itself is cheaper
+    per ω than the Gram form, and the power sums of :func:`_charpoly6` want it: the
+    factors are ``(λ, T0 + T0ᵀ, T0 - T0ᵀ, T1 + T1ᵀ, T1 - T1ᵀ, R0, R1, Ut)``.
     """
     lam, U, P0, P1 = modal
     n = J.shape[1]
@@ -372,12 +635,16 @@ def force_block_factors(modal, J):
     T0, T1 = outer(P0 @ Q), outer(P1 @ Q)
     tr = (0, 2, 1)
     R0, R1 = P0 @ Qp, P1 @ Qp
+    if n > 3:
+        return (lam, T0 + jnp.transpose(T0, tr), T0 - jnp.transpose(T0, tr), T1 + jnp.transpose(T1, tr),
+                T1 - jnp.transpose(T1, tr), R0, R1, Ut)
     return (lam, T0 + jnp.transpose(T0, tr), T0 - jnp.transpose(T0, tr), T1 + jnp.transpose(T1, tr),
             T1 - jnp.transpose(T1, tr), R0 @ R0.T, R1 @ R1.T, R0 @ R1.T - R1 @ R0.T, Ut)
 
 
 def _force_block(factors, omega):
-    lam, S0, K0, S1, K1, g00, g11, h, Ut = factors
+    """``(A, G)`` as ``(d, o)`` pairs; n >= 4: ``(A, G, C)``."""
+    lam, S0, K0, S1, K1 = factors[:5]
     n = lam.shape[0]
     a = [1.0 / (1.0 + (omega * lam[k]) ** 2) for k in range(n)]  # d_k = a_k + j b_k, |d_k|² = a_k
     b = [-omega * lam[k] * a[k] for k in range(n)]
@@ -390,6 +657,20 @@ def _force_block(factors, omega):
 
     dA = [comb(S0, S1, a, u, i, i) for i in range(n)]
     oA = {(i, j): (comb(S0, S1, a, u, i, j), comb(K0, K1, b, v, i, j)) for i in range(n) for j in range(i + 1, n)}
+    if n > 3:
+        R0, R1, Ut = factors[5:]
+        m = 6 - n
+        # Z = D R0 + E R1 (n × m), C = Ut Z (Ut upper triangular), G = C Cᴴ
+        Z = {(k, l): (a[k] * R0[k, l] + u[k] * R1[k, l], b[k] * R0[k, l] + v[k] * R1[k, l])
+             for k in range(n) for l in range(m)}
+        C = {(i, l): (sum(Ut[i, k] * Z[k, l][0] for k in range(i, n)), sum(Ut[i, k] * Z[k, l][1] for k in range(i, n)))
+             for i in range(n) for l in range(m)}
+        dG = [sum(C[i, l][0] * C[i, l][0] + C[i, l][1] * C[i, l][1] for l in range(m)) for i in range(n)]
+        oG = {(i, j): (sum(C[i, l][0] * C[j, l][0] + C[i, l][1] * C[j, l][1] for l in range(m)),
+                       sum(C[i, l][1] * C[j, l][0] - C[i, l][0] * C[j, l][1] for l in range(m)))
+              for i in range(n) for j in range(i + 1, n)}
+        return (dA, oA), (dG, oG), C
+    g00, g11, h, Ut = factors[5:]
     # N = D Γ D̄ (Hermitian), then G = Ut N Utᵀ with Ut upper triangular
     iw2 = iw * iw
     N = {}
@@ -412,17 +693,27 @@ def _force_block(factors, omega):
 
 def force_block(factors, omega):
     """``(A, G)`` of ``Y_w(jω) + Y_w(jω)ᴴ`` at one ``ω`` from :func:`force_block_factors`."""
-    A, G = _force_block(factors, omega)
+    A, G = _force_block(factors, omega)[:2]
     return _herm_array(A), _herm_array(G)
+
+
+def _force_extremes(factors, omega, check=False):
+    A, G, *C = _force_block(factors, omega)
+    return _extremes(A, G, check=check, C=C[0] if C else None)
 
 
 def force_nu(factors, omega):
     """``ν(ω)`` of ``Y_w`` on the grid ``omega`` (or one ω) of one point
     (:func:`block_nu` of :func:`force_block`, elementwise over ω)."""
-    return _nu(*_extremes(*_force_block(factors, omega)))
+    return _nu(*_force_extremes(factors, omega))
+
+
+def force_extremes_checked(factors, omega):
+    """``(λ_min, λ_max, verified)`` of ``Y_w(jω) + Y_w(jω)ᴴ`` on ``omega`` (elementwise)."""
+    return _force_extremes(factors, omega, check=True)
 
 
 def force_nu_checked(factors, omega):
     """``(ν(ω), verified)``: :func:`force_nu` and the inertia check of every ω."""
-    lo, hi, ok = _extremes(*_force_block(factors, omega), check=True)
+    lo, hi, ok = _force_extremes(factors, omega, check=True)
     return _nu(lo, hi), ok
