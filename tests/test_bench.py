@@ -1,6 +1,6 @@
 """``kdm-sweep bench`` at the reduced size: agreement with the peers, not speed.
 
-One reduced bench run (W1, W1 exact, W2, W3) is shared by the CI tests of this module;
+One reduced bench run (W1, W1 exact, W2) is shared by the CI tests of this module;
 compilation dominates its time. The slow ones share a run of every default section
 (n = 5 and start-up too). The end-to-end test
 runs the start-up probe's one-point sweep (with ``exact = false``), whose kernels that
@@ -29,9 +29,11 @@ def _bench(*args):
 
 @pytest.fixture(scope="module")
 def reduced():
-    """W1, W1 exact, W2 and W3 (CI: n = 5 is asserted against an independent oracle in
-    tests/test_cluster_accuracy.py and tests/test_spectral.py; here it is slow)."""
-    return _bench("--only", "w1,w2,w3")
+    """W1, W1 exact and W2 (CI; W3 and n = 5 are slow here: their kernels' agreement is
+    asserted in CI by tests/test_spectral.py (n = 4 passivity), tests/test_registry.py
+    (every kind's pencil) and tests/test_cluster_accuracy.py (n = 5 closed loop against an
+    independent oracle))."""
+    return _bench("--only", "w1,w2")
 
 
 @pytest.fixture(scope="module")
@@ -51,9 +53,10 @@ def test_bench_reduced_agrees_with_numpy_and_python_control(reduced):
 
 
 @pytest.mark.parametrize("key, n, selections, configurations",
-                         [("W3", 4, 16, 24), pytest.param("N5", 5, 7, 16, marks=pytest.mark.slow)])
-def test_bench_reduced_w3_and_n5_agree_with_numpy(request, key, n, selections, configurations):
-    _, res = request.getfixturevalue("reduced" if key == "W3" else "reduced_all")
+                         [("W3", 4, 16, 24), ("N5", 5, 7, 16)])
+@pytest.mark.slow
+def test_bench_reduced_w3_and_n5_agree_with_numpy(reduced_all, key, n, selections, configurations):
+    _, res = reduced_all
     x = res[key]
     p, c = x["passivity"], x["closed_loop"]
     assert x["agree"] and x["n"] == n and x["selections"] == selections and x["configurations"] == configurations

@@ -918,7 +918,7 @@ def _force45_case(n):
                 kind=info[:, 0].astype(str), identity=info[:, 1].astype(bool))
 
 
-@pytest.fixture(scope="module", params=[4, 5], ids=["n4", "n5"])
+@pytest.fixture(scope="module", params=[4, pytest.param(5, marks=pytest.mark.slow)], ids=["n4", "n5"])
 def force45(request):
     return _force45_case(request.param)
 

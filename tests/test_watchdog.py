@@ -164,6 +164,7 @@ def test_gives_up_after_its_attempts(reference, monkeypatch):
     assert ex.worker_pids() == []
 
 
+@pytest.mark.slow
 def test_worker_count_and_memory_stay_flat(reference):
     """Two runs through one executor: its 2 workers do all 32 LAPACK chunks (none
     started beyond the pool, never more alive), and the second run, which compiles

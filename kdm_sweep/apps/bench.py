@@ -261,7 +261,7 @@ def sweep_workload(text: str, reduce: dict | None = None):
 
     cfg = parse_sweep(shrink(text, **reduce) if reduce else text)
     plan = Plan(cfg)
-    if len(plan.G) != 1 or cfg.kind != "force":
+    if len(plan.G) != 1 or not isinstance(cfg.controller, Force):
         raise ValueError("sweep_workload: one gain point of force control")
     kin = evaluate(plan.stage("kinematics").kernel, [plan.Q], chunk=4096)
     defined = evaluate(plan.stage("conditions").kernel, [kin, plan.S], chunk=4096)[0]
