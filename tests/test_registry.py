@@ -365,14 +365,15 @@ _pencil_poly = jax.jit(lambda ctrl, p, r, Ke, De: hurwitz.pencil_charpoly(ctrl.p
 _closed_loop_fast = jax.jit(lambda ctrl, p, r, Ke, De: ctrl.closed_loop_fast(p, r, Ke, De))
 
 
-@pytest.mark.parametrize("n", [2, pytest.param(5, marks=pytest.mark.slow)])
+@pytest.mark.slow  # CI: test_closed_loop_against_numpy_eig runs every kind's pencil path at n = 3
+@pytest.mark.parametrize("n", [2, 5])
 @pytest.mark.parametrize("kind", KINDS)
 def test_pencil_is_the_characteristic_polynomial(kind, n):
     """Every kind's pencil (its LAPACK-free closed loop) has ``det P(λ) / det C_top =
     det(λI - A)`` of its state matrix (``np.poly``), for n = 2 (5: slow; random J, SPD M
     and gains, damped environment); where the fast kernel certifies α it equals NumPy's
-    eig to 1e-9 max(1, max|λ|) with the same class. (n = 3 runs in the sweeps, n = 4, 5
-    in tests/test_cluster_accuracy.py.)"""
+    eig to 1e-9 max(1, max|λ|) with the same class. (n = 3 runs in the sweeps and in
+    test_closed_loop_against_numpy_eig, n = 5 in tests/test_cluster_accuracy.py.)"""
     rng = np.random.default_rng(5)
     Ke, De = np.diag([3e3] * 3 + [4.0] * 3), np.diag([5.0] * 3 + [0.5] * 3)
     ctrl = controllers.REGISTRY[kind].example(n)
