@@ -62,9 +62,14 @@ class GridKernel:
 
     Calls are dispatched (asynchronous) and collected later, so the host prepares the
     next call while the devices compute.
+
+    ``programs``: a :class:`~.programs.ProgramCache` and the tag (sweep identity and
+    stage) under which the kernel's traced program is stored, so that a later process
+    skips tracing; with it, a call returns the list of the output's leaves.
     """
 
-    def __init__(self, kernel: Callable, sizes, fallback: Callable | None = None, shard: bool = True):
+    def __init__(self, kernel: Callable, sizes, fallback: Callable | None = None, shard: bool = True,
+                 programs: tuple | None = None):
         self.sizes = tuple(int(n) for n in sizes)
         ng = len(self.sizes)
 
@@ -89,6 +94,8 @@ class GridKernel:
             self._replicated = NamedSharding(self.mesh, PartitionSpec())
             self._split = NamedSharding(self.mesh, PartitionSpec("points"))
         self.f = jax.jit(f)
+        self.programs = programs
+        self._calls: dict = {}  # call signature -> stored program (or None: self.f)
         self.treedef = None  # of the kernel's output, known after the first call
         self.ref = jax.jit(at(fallback)) if fallback is not None else None
 
@@ -104,10 +111,26 @@ class GridKernel:
     def dispatch(self, placed, idx):
         if self.mesh is not None:
             idx = jax.device_put(idx, self._split)
-        return self.f(placed[0], idx)
+        return self._call("kernel", self.f, placed[0], idx)
+
+    def _call(self, which, f, groups, idx):
+        """``f(groups, idx)``, through the program cache if there is one."""
+        if self.programs is None:
+            return f(groups, idx)
+        leaves, tree = jax.tree_util.tree_flatten(groups)
+        sig = (which, str(tree), tuple((x.shape, str(x.dtype)) for x in leaves), idx.shape, str(idx.dtype))
+        if sig not in self._calls:
+            from .programs import flat_program
+
+            cache, tag = self.programs
+            key = cache.key(tag, self.sizes, self.devices if which == "kernel" else 1, sig)
+            self._calls[sig] = cache.compile(flat_program(f, tree), key, leaves, idx)
+        call = self._calls[sig]
+        return f(groups, idx) if call is None else call(leaves, idx)
 
     def collect(self, placed, idx, out):
-        """Numpy outputs of a dispatched call, unverified points recomputed."""
+        """Numpy outputs of a dispatched call, unverified points recomputed (in calls of
+        a power of two points, 8 to :data:`SAFE_CHUNK`: few compiled shapes)."""
         self.treedef = jax.tree_util.tree_structure(out)
         out = [np.asarray(o) for o in jax.tree_util.tree_leaves(out)]
         if self.ref is None:
@@ -116,10 +139,13 @@ class GridKernel:
         if good.all():
             return vals
         bad = np.flatnonzero(~good)
-        size = 1 << int(np.ceil(np.log2(len(bad))))  # few compiled shapes
-        sel = idx[np.concatenate([bad, np.full(size - len(bad), bad[0])])]
-        fixed = self.ref(placed[1], sel)
-        return [_put(v, bad, r) for v, r in zip(vals, jax.tree_util.tree_leaves(fixed))]
+        size = min(SAFE_CHUNK, max(8, 1 << int(np.ceil(np.log2(len(bad))))))
+        for s in range(0, len(bad), size):
+            part = bad[s:s + size]
+            sel = idx[np.concatenate([part, np.full(size - len(part), part[0])])]
+            fixed = self._call("fallback", self.ref, placed[1], sel)
+            vals = [_put(v, part, r) for v, r in zip(vals, jax.tree_util.tree_leaves(fixed))]
+        return vals
 
 
 def padded_batches(todo, batch):

@@ -19,6 +19,7 @@ import numpy as np
 
 from ..io.config import SweepConfig, parse_sweep, selection_matrix
 from ..io.result import Result, Variable
+from . import programs
 from . import stages as st
 from .batching import GridKernel, chunk_bounds, eval_grid
 
@@ -128,8 +129,10 @@ class Plan:
     def jitted(self, stage: st.Stage) -> GridKernel:
         """The stage's :class:`GridKernel` (compiled once; sharded if LAPACK-free)."""
         if stage.name not in self._jit:
-            self._jit[stage.name] = GridKernel(stage.kernel, self.sizes(stage), stage.fallback,
-                                               shard=stage.lapack_free)
+            cache = programs.default_cache()
+            self._jit[stage.name] = GridKernel(
+                stage.kernel, self.sizes(stage), stage.fallback, shard=stage.lapack_free,
+                programs=None if cache is None else (cache, f"{self.identity} {stage.name}"))
         return self._jit[stage.name]
 
     def bounds(self, stage: st.Stage):

@@ -1,0 +1,113 @@
+"""The on-disk cache of traced stage programs (kdm_sweep.engine.programs): a warm run
+skips tracing and gives bitwise the traced program's results."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import kdm_sweep
+from kdm_sweep.engine import programs
+from kdm_sweep.engine.batching import GridKernel, eval_grid
+from kdm_sweep.engine.programs import ProgramCache
+
+from helpers import ONE_DOF, shrink
+
+
+def _kernel(counter):
+    def kernel(x, y):  # counts its traces
+        counter.append(1)
+        return jnp.sin(x) * y, jnp.cumsum(jnp.stack([x, y])), x > y
+    return kernel
+
+
+def _groups():
+    return [np.linspace(-1.0, 1.0, 6), np.linspace(0.5, 2.0, 5)]
+
+
+def _eval(gk, groups):
+    return eval_grid(gk, gk.put(groups), 0, 30, 8)
+
+
+@pytest.mark.parametrize("shard", [False, True])
+def test_stored_program_is_bitwise_and_not_retraced(tmp_path, shard):
+    cache, groups = ProgramCache(tmp_path), _groups()
+    traced = []
+    plain = _eval(GridKernel(_kernel(traced), (6, 5), shard=shard), groups)
+    first = _eval(GridKernel(_kernel(traced), (6, 5), shard=shard, programs=(cache, "t")), groups)
+    assert len(list(tmp_path.glob("*.jaxexport"))) == 1
+    n = len(traced)
+    again = _eval(GridKernel(_kernel(traced), (6, 5), shard=shard, programs=(cache, "t")), groups)
+    assert len(traced) == n  # loaded, not traced
+    for a, b, c in zip(plain, first, again):
+        assert a.dtype == b.dtype == c.dtype
+        np.testing.assert_array_equal(a, b)
+        np.testing.assert_array_equal(a, c)
+    other = _eval(GridKernel(_kernel(traced), (6, 5), shard=shard, programs=(cache, "other sweep")), groups)
+    assert len(traced) > n and len(list(tmp_path.glob("*.jaxexport"))) == 2
+    np.testing.assert_array_equal(other[0], plain[0])
+
+
+def test_key_names_the_tag_and_the_call():
+    c = ProgramCache("/nonexistent")
+    k = c.key("sweep stage", (6, 5), 2, ("sig",))
+    assert k == c.key("sweep stage", (6, 5), 2, ("sig",))
+    assert len({k, c.key("sweep other", (6, 5), 2, ("sig",)), c.key("sweep stage", (5, 6), 2, ("sig",)),
+                c.key("sweep stage", (6, 5), 1, ("sig",)), c.key("sweep stage", (6, 5), 2, ("sig2",))}) == 5
+    assert len(programs.code_version()) == 64
+
+
+def test_unreadable_program_is_a_miss_and_removed(tmp_path):
+    cache, groups, traced = ProgramCache(tmp_path), _groups(), []
+    ref = _eval(GridKernel(_kernel(traced), (6, 5), shard=False, programs=(cache, "t")), groups)
+    (path,) = tmp_path.glob("*.jaxexport")
+    path.write_bytes(b"\x00garbage")
+    assert cache.load(path.name[:-len(".jaxexport")]) is None and not path.exists()
+    out = _eval(GridKernel(_kernel(traced), (6, 5), shard=False, programs=(cache, "t")), groups)
+    for a, b in zip(ref, out):
+        np.testing.assert_array_equal(a, b)
+    assert path.exists()  # stored again
+
+
+def test_prune_keeps_the_most_recently_used(tmp_path):
+    import os
+    for i in range(5):
+        p = tmp_path / f"{i}.jaxexport"
+        p.write_bytes(b"x")
+        os.utime(p, (1000 + i, 1000 + i))
+    ProgramCache(tmp_path).prune(keep=2)
+    assert sorted(p.name for p in tmp_path.glob("*.jaxexport")) == ["3.jaxexport", "4.jaxexport"]
+
+
+def test_unexportable_kernel_runs_as_it_is(tmp_path):
+    def kernel(x, y):  # a host callback cannot be serialised
+        z = jax.pure_callback(lambda a: np.asarray(a) * 2.0, jax.ShapeDtypeStruct((), jnp.float64), x,
+                              vmap_method="sequential")
+        return z + y,
+    cache, groups = ProgramCache(tmp_path), _groups()
+    (out,) = _eval(GridKernel(kernel, (6, 5), shard=False, programs=(cache, "t")), groups)
+    x, y = np.meshgrid(*groups, indexing="ij")
+    np.testing.assert_array_equal(out, (2.0 * x + y).ravel())
+    assert not list(tmp_path.glob("*"))
+
+
+def test_sweep_with_stored_programs_is_bitwise_the_traced_one(tmp_path, monkeypatch):
+    text = shrink(ONE_DOF, theta="[-0.4, 0.0, 0.9]", contact="[-0.3, 0.1, 0.5]",
+                  omega='{ start = 1e-3, stop = 1e4, num = 16, spacing = "log" }')
+    cfg = kdm_sweep.parse_sweep(text)
+    monkeypatch.setenv(programs.PROGRAM_CACHE_ENV, "off")
+    ref = kdm_sweep.run_sweep(cfg, progress=False)
+    monkeypatch.delenv(programs.PROGRAM_CACHE_ENV)
+    cache = ProgramCache(tmp_path)
+    monkeypatch.setattr(programs, "default_cache", lambda: cache)
+    exports = []
+    real = jax.export.export
+    monkeypatch.setattr(jax.export, "export", lambda *a, **k: exports.append(1) or real(*a, **k))
+    stored = kdm_sweep.run_sweep(cfg, progress=False)
+    n_stages = len(list(tmp_path.glob("*.jaxexport")))
+    assert n_stages >= 5 and len(exports) == n_stages
+    warm = kdm_sweep.run_sweep(cfg, progress=False)
+    assert len(exports) == n_stages  # every stage's program loaded
+    for name, v in ref.variables.items():
+        for res in (stored, warm):
+            np.testing.assert_array_equal(res.variables[name].data, v.data, err_msg=name)
