@@ -8,7 +8,7 @@ import pytest
 
 import kdm_sweep
 from kdm_sweep.engine import programs
-from kdm_sweep.engine.batching import GridKernel, eval_grid
+from kdm_sweep.engine.batching import FALLBACK_CALL, GridKernel, eval_grid
 from kdm_sweep.engine.programs import ProgramCache
 
 from helpers import ONE_DOF, shrink
@@ -31,6 +31,8 @@ def _eval(gk, groups):
 
 @pytest.mark.parametrize("shard", [False, True])
 def test_stored_program_is_bitwise_and_not_retraced(tmp_path, shard):
+    if shard and jax.local_device_count() < 2:
+        pytest.skip("one host device: nothing to shard over")
     cache, groups = ProgramCache(tmp_path), _groups()
     traced = []
     plain = _eval(GridKernel(_kernel(traced), (6, 5), shard=shard), groups)
@@ -111,3 +113,96 @@ def test_sweep_with_stored_programs_is_bitwise_the_traced_one(tmp_path, monkeypa
     for name, v in ref.variables.items():
         for res in (stored, warm):
             np.testing.assert_array_equal(res.variables[name].data, v.data, err_msg=name)
+
+
+class Plugin:  # a class of this test file: its source is part of the key
+    pass
+
+
+def test_source_key_covers_classes_defined_outside_the_package(tmp_path):
+    import sys
+    import types
+
+    cfg = kdm_sweep.parse_sweep(shrink(ONE_DOF, theta="[0.1]"))
+    inside = programs.source_key(cfg.controller, cfg.robot)
+    assert programs.source_key(cfg.controller, Plugin()) not in (inside, None)
+
+    class Local:  # not reachable by name in its module: not stored
+        pass
+
+    assert programs.source_key(Local()) is None
+    mod = types.ModuleType("kdm_test_no_file")  # no source file: nothing is stored
+    exec("class K:\n    pass\n", mod.__dict__)
+    sys.modules[mod.__name__] = mod
+    try:
+        assert programs.source_key(mod.K()) is None
+    finally:
+        del sys.modules[mod.__name__]
+    src = tmp_path / "kdm_test_plugin.py"
+    src.write_text("class P:\n    pass\n")
+    sys.path.insert(0, str(tmp_path))
+    try:
+        import kdm_test_plugin
+        k1 = programs.source_key(kdm_test_plugin.P())
+        src.write_text("class P:\n    x = 1\n")  # the plugin edited: another key
+        assert programs.source_key(kdm_test_plugin.P()) != k1
+    finally:
+        sys.path.remove(str(tmp_path))
+        sys.modules.pop("kdm_test_plugin", None)
+
+
+def test_plan_stores_nothing_for_a_kind_without_source_and_keys_the_objects():
+    import dataclasses
+
+    from kdm_sweep.engine.plan import Plan
+
+    cfg = kdm_sweep.parse_sweep(shrink(ONE_DOF, theta="[0.1]"))
+    if programs.default_cache() is None:
+        pytest.skip("no compilation cache in this session")
+    plan = Plan(cfg)
+    assert plan.jitted(plan.stage("passivity")).programs is not None
+    other = dataclasses.replace(cfg, omega=cfg.omega[::2])  # same text, other objects: another tag
+    assert programs.sweep_tag(other) != programs.sweep_tag(cfg)
+    shadow = type("Shadow", (type(cfg.controller),), {"__module__": "kdm_test_not_a_module"})
+    ctrl = object.__new__(shadow)  # a kind whose module has no source file
+    ctrl.__dict__.update(vars(cfg.controller))
+    assert programs.sweep_tag(dataclasses.replace(cfg, controller=ctrl)) is None
+
+
+def _flagged(counter):
+    def kernel(x, y):  # unverified where x > y: more than 8 points of the grid
+        counter.append(1)
+        return jnp.sin(x) * y, x <= y
+    return kernel
+
+
+def _exact(x, y):
+    return (jnp.sin(x) * y + 0.0,)
+
+
+def test_fallback_goes_through_the_cache_in_bounded_calls(tmp_path):
+    groups = [np.linspace(-1.0, 2.0, 12), np.linspace(0.5, 1.5, 10)]
+    plain = eval_grid(GridKernel(_flagged([]), (12, 10), fallback=_exact, shard=False),
+                      GridKernel(_flagged([]), (12, 10), fallback=_exact, shard=False).put(groups), 0, 120, 40)
+    cache = ProgramCache(tmp_path)
+    gk = GridKernel(_flagged([]), (12, 10), fallback=_exact, shard=False, programs=(cache, "t"))
+    got = eval_grid(gk, gk.put(groups), 0, 120, 40)
+    x, y = np.meshgrid(*groups, indexing="ij")
+    assert (x > y).sum() > 8
+    np.testing.assert_array_equal(got[0], plain[0])
+    np.testing.assert_allclose(got[0], (np.sin(x) * y).ravel(), rtol=1e-15)
+    shapes = {k[3] for k in gk._calls if k[0] == "fallback"}
+    assert shapes == {(FALLBACK_CALL,)}  # one compiled shape, several calls in a chunk of 40
+    assert len(list(tmp_path.glob("*.jaxexport"))) == 2
+
+
+def test_a_stored_program_that_fails_when_called_is_removed(tmp_path):
+    cache, groups, traced = ProgramCache(tmp_path), _groups(), []
+    ref = _eval(GridKernel(_kernel(traced), (6, 5), shard=False, programs=(cache, "t")), groups)
+    (path,) = tmp_path.glob("*.jaxexport")
+    wrong = jax.export.export(jax.jit(lambda a: a + 1.0))(jnp.ones(3))  # reads fine, another signature
+    path.write_bytes(wrong.serialize())
+    out = _eval(GridKernel(_kernel(traced), (6, 5), shard=False, programs=(cache, "t")), groups)
+    for a, b in zip(ref, out):
+        np.testing.assert_array_equal(a, b)
+    assert not path.exists()

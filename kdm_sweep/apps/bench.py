@@ -297,8 +297,8 @@ def _jit_s(t_first, t, total, batch):
 def _timed(gk, placed, total, batch):
     """``(outputs, seconds, first-call seconds)`` of a :class:`GridKernel` over a flat grid,
     the first call (compilation) timed apart. A kernel with a fallback runs the grid once
-    more before the timed pass, so that the fallback's compilations (one per power-of-two
-    count of unverified points in a call) are not counted as throughput."""
+    more before the timed pass, so that the fallback's compilation is not counted as
+    throughput."""
     t0 = time.perf_counter()
     jax.block_until_ready(gk.dispatch(placed, np.arange(batch) % total))
     t_first = time.perf_counter() - t0

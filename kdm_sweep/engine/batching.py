@@ -24,13 +24,18 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["GridKernel", "SAFE_CHUNK", "chunk_bounds", "grid_sizes", "eval_grid", "assemble", "evaluate",
+__all__ = ["GridKernel", "SAFE_CHUNK", "FALLBACK_CALL", "chunk_bounds", "grid_sizes", "eval_grid", "assemble", "evaluate",
            "padded_batches"]
 
 # Points per jit(vmap) call of a kernel with LAPACK calls: jaxlib's batched LAPACK kernels
 # split large batches over the XLA:CPU intra-op pool, and several running side by side
 # sporadically never finish (docs/notes.md). At 512 points per call that was never seen.
 SAFE_CHUNK = 512
+# Points per call of a fallback (the reference path at a fast kernel's uncertified
+# points: W3 has 72 of 262,144 closed loops and no passivity point): one compiled shape
+# per stage. Before, one shape per power of two up to the whole chunk (16,384 points,
+# past SAFE_CHUNK) cost a compile or a cache load each (8x W3: 6 programs, 1.3 s).
+FALLBACK_CALL = 64
 
 
 def grid_sizes(groups) -> tuple[int, ...]:
@@ -95,7 +100,8 @@ class GridKernel:
             self._split = NamedSharding(self.mesh, PartitionSpec("points"))
         self.f = jax.jit(f)
         self.programs = programs
-        self._calls: dict = {}  # call signature -> stored program (or None: self.f)
+        self._calls: dict = {}  # call signature -> [stored program (None: self.f), key, called once]
+        self._flat: dict = {}  # "kernel"/"fallback" -> (groups, leaves, treedef, signature)
         self.treedef = None  # of the kernel's output, known after the first call
         self.ref = jax.jit(at(fallback)) if fallback is not None else None
 
@@ -114,24 +120,41 @@ class GridKernel:
         return self._call("kernel", self.f, placed[0], idx)
 
     def _call(self, which, f, groups, idx):
-        """``f(groups, idx)``, through the program cache if there is one."""
+        """``f(groups, idx)``, through the program cache if there is one. A stored program
+        that fails on its first call (e.g. a payload XLA rejects) is removed and ``f`` runs."""
         if self.programs is None:
             return f(groups, idx)
-        leaves, tree = jax.tree_util.tree_flatten(groups)
-        sig = (which, str(tree), tuple((x.shape, str(x.dtype)) for x in leaves), idx.shape, str(idx.dtype))
+        memo = self._flat.get(which)
+        if memo is None or memo[0] is not groups:  # the same placed groups for a whole stage
+            leaves, tree = jax.tree_util.tree_flatten(groups)
+            memo = self._flat[which] = (groups, leaves, tree, (str(tree), tuple((x.shape, str(x.dtype)) for x in leaves)))
+        _, leaves, tree, args = memo
+        sig = (which, *args, idx.shape, str(idx.dtype))
+        cache, tag = self.programs
         if sig not in self._calls:
             from .programs import flat_program
 
-            cache, tag = self.programs
             key = cache.key(tag, self.sizes, self.devices if which == "kernel" else 1, sig)
-            self._calls[sig] = cache.compile(flat_program(f, tree), key, leaves, idx)
-        call = self._calls[sig]
-        return f(groups, idx) if call is None else call(leaves, idx)
+            self._calls[sig] = [cache.compile(flat_program(f, tree), key, leaves, idx), key, False]
+        entry = self._calls[sig]
+        if entry[0] is None:
+            return f(groups, idx)
+        if entry[2]:
+            return entry[0](leaves, idx)
+        try:
+            out = entry[0](leaves, idx)
+        except Exception:
+            cache.discard(entry[1])
+            entry[0] = None
+            return f(groups, idx)
+        entry[2] = True
+        return out
 
     def collect(self, placed, idx, out):
         """Numpy outputs of a dispatched call, unverified points recomputed (in calls of
-        a power of two points, 8 to :data:`SAFE_CHUNK`: few compiled shapes)."""
-        self.treedef = jax.tree_util.tree_structure(out)
+        :data:`FALLBACK_CALL` points: one compiled shape)."""
+        if self.programs is None:  # a stored program returns the leaves only
+            self.treedef = jax.tree_util.tree_structure(out)
         out = [np.asarray(o) for o in jax.tree_util.tree_leaves(out)]
         if self.ref is None:
             return out
@@ -139,7 +162,7 @@ class GridKernel:
         if good.all():
             return vals
         bad = np.flatnonzero(~good)
-        size = min(SAFE_CHUNK, max(8, 1 << int(np.ceil(np.log2(len(bad))))))
+        size = FALLBACK_CALL
         for s in range(0, len(bad), size):
             part = bad[s:s + size]
             sel = idx[np.concatenate([part, np.full(size - len(part), part[0])])]

@@ -77,6 +77,7 @@ class Plan:
         self._by_name = {s.name: s for s in self.stages}
         self._jit: dict[str, GridKernel] = {}
         self._placed: dict[str, tuple] = {}  # stage -> (key, device groups, inputs kept alive)
+        self._program_tag = False  # programs.sweep_tag(cfg), computed on first use
 
     @functools.cached_property
     def Q(self) -> np.ndarray:
@@ -130,9 +131,12 @@ class Plan:
         """The stage's :class:`GridKernel` (compiled once; sharded if LAPACK-free)."""
         if stage.name not in self._jit:
             cache = programs.default_cache()
+            if cache is not None and self._program_tag is False:
+                self._program_tag = programs.sweep_tag(self.cfg)
+            tag = self._program_tag if cache is not None else None
             self._jit[stage.name] = GridKernel(
                 stage.kernel, self.sizes(stage), stage.fallback, shard=stage.lapack_free,
-                programs=None if cache is None else (cache, f"{self.identity} {stage.name}"))
+                programs=None if not tag else (cache, f"{tag} {stage.name}"))
         return self._jit[stage.name]
 
     def bounds(self, stage: st.Stage):
