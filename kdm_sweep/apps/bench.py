@@ -90,7 +90,7 @@ from ..robots import MC2E
 
 FLOPS_W1 = 250 + 220 + 120 + 580 + 240
 FLOPS_W2 = 1000 + 1600 + 6800 + 600
-W2_BATCH = 8192  # systems per call and device (measured best on XLA:CPU; the sweep uses the same)
+W2_BATCH = 8192  # systems per call and device (measured best on XLA:CPU with every point defined)
 SECTIONS = ("w1", "w2", "w3", "n5", "startup", "e2e")
 DEFAULT_SECTIONS = ("w1", "w2", "w3", "n5", "startup")  # e2e: --end-to-end (minutes)
 TARGETS = {"startup_run": 2.0, "startup_help": 3.0}  # at most this many times the reference

@@ -150,10 +150,14 @@ class Plan:
     def batch(self, stage: st.Stage) -> int | None:
         """Points per jitted call. A kernel over every ω of a point runs while loops to the
         slowest lane of the call: calls of about ``LANES_PER_DEVICE`` (point, ω) lanes per
-        device keep them in cache and short."""
-        if stage.lanes is None:
-            return None
+        device keep them in cache and short. A stage without ω: ``stages.CALL_POINTS``, or
+        None (the whole chunk)."""
         ndev = jax.local_device_count()
+        if stage.lanes is None:
+            b = st.CALL_POINTS.get(stage.name) if stage.lapack_free else None
+            if b is None:
+                return None
+            return max(ndev, min(b, self.bounds(stage)[0]) // ndev * ndev)
         chunk, _ = self.bounds(stage)
         per_dev = max(1, LANES_PER_DEVICE // max(1, stage.lanes))
         b = min(chunk, ndev * per_dev, self.cfg.chunk_size)

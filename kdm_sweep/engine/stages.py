@@ -44,9 +44,14 @@ __all__ = ["Stage", "VariableSpec", "Kinematics", "GROUP_DIMS", "kinematics", "c
 
 # Chunk length of a LAPACK-free stage, in units of run.chunk_size (the SAFE_CHUNK limit is
 # about batched LAPACK). Measured on W1/W2 (2 host devices): 16,384 force closed-loop
-# systems per call, whole chunks for the cheap per-point stages; passivity chunks hold
-# several calls, dispatched ahead of the host's work.
+# systems per chunk, whole chunks for the cheap per-point stages; passivity and closed-loop
+# chunks hold several calls, dispatched ahead of the host's work.
 CHUNK_FACTOR = {"kinematics": 8, "conditions": 32, "prop2": 8, "passivity": 4, "closed_loop": 32}
+# Points per call of a LAPACK-free stage without an ω axis (else one call per chunk). The
+# closed loop skips the points where Assumption 1 fails, and a chunk's last call is
+# padded: 2,048-point calls waste less of the chunk than one 16,384-point call (measured
+# on 16x W2, 24 % undefined: 2.64 s against 2.95 s warm; W3, none undefined: the same).
+CALL_POINTS = {"closed_loop": 2048}
 
 
 @dataclass(frozen=True)
