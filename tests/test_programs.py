@@ -206,3 +206,24 @@ def test_a_stored_program_that_fails_when_called_is_removed(tmp_path):
     for a, b in zip(ref, out):
         np.testing.assert_array_equal(a, b)
     assert not path.exists()
+
+
+def test_prefetch_loads_the_later_stages_programs(tmp_path, monkeypatch):
+    from concurrent.futures import ThreadPoolExecutor
+
+    from kdm_sweep.engine.plan import Plan, StageInputs
+    from kdm_sweep.engine.sweep import LocalExecutor, Progress, _run_stage
+
+    cache = ProgramCache(tmp_path)
+    monkeypatch.setattr(programs, "default_cache", lambda: cache)
+    plan = Plan(kdm_sweep.parse_sweep(shrink(ONE_DOF, theta="[-0.4, 0.9]", contact="[0.1]")))
+    kin = _run_stage(plan, plan.stage("kinematics"), None, LocalExecutor(), None, Progress(1, False))
+    with ThreadPoolExecutor(2) as pool:
+        futures = plan.prefetch(StageInputs(kin), pool)
+        for f in futures:
+            assert f.exception() is None
+    warmed = [s.name for s in plan.stages[1:] if s.name in plan._jit and any(e[2] for e in plan._jit[s.name]._calls.values())]
+    expected = [s.name for s in plan.stages
+                if s.name != "kinematics" and s.lapack_free and s.prior is None]
+    assert len(futures) == len(expected) >= 3 and warmed == expected
+    assert len(list(tmp_path.glob("*.jaxexport"))) == len(expected) + 1  # and the kinematics stage's

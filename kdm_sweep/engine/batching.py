@@ -18,6 +18,7 @@ run through :func:`evaluate` / :func:`eval_grid`.
 from __future__ import annotations
 
 import math
+import threading
 from typing import Callable
 
 import jax
@@ -102,6 +103,7 @@ class GridKernel:
         self.programs = programs
         self._calls: dict = {}  # call signature -> [stored program (None: self.f), key, called once]
         self._flat: dict = {}  # "kernel"/"fallback" -> (groups, leaves, treedef, signature)
+        self._lock = threading.Lock()
         self.treedef = None  # of the kernel's output, known after the first call
         self.ref = jax.jit(at(fallback)) if fallback is not None else None
 
@@ -131,24 +133,32 @@ class GridKernel:
         _, leaves, tree, args = memo
         sig = (which, *args, idx.shape, str(idx.dtype))
         cache, tag = self.programs
-        if sig not in self._calls:
-            from .programs import flat_program
-
-            key = cache.key(tag, self.sizes, self.devices if which == "kernel" else 1, sig)
-            self._calls[sig] = [cache.compile(flat_program(f, tree), key, leaves, idx), key, False]
-        entry = self._calls[sig]
-        if entry[0] is None:
-            return f(groups, idx)
-        if entry[2]:
+        entry = self._calls.get(sig)
+        if entry is not None and entry[2]:
             return entry[0](leaves, idx)
-        try:
-            out = entry[0](leaves, idx)
-        except Exception:
-            cache.discard(entry[1])
-            entry[0] = None
-            return f(groups, idx)
-        entry[2] = True
-        return out
+        with self._lock:  # a prefetching thread (warm) may be compiling this very program
+            if sig not in self._calls:
+                from .programs import flat_program
+
+                key = cache.key(tag, self.sizes, self.devices if which == "kernel" else 1, sig)
+                self._calls[sig] = [cache.compile(flat_program(f, tree), key, leaves, idx), key, False]
+            entry = self._calls[sig]
+            if entry[0] is not None and not entry[2]:
+                try:
+                    out = entry[0](leaves, idx)
+                except Exception:
+                    cache.discard(entry[1])
+                    entry[0] = None
+                else:
+                    entry[2] = True
+                    return out
+        return f(groups, idx) if entry[0] is None else entry[0](leaves, idx)
+
+    def warm(self, placed, n: int):
+        """Load (or trace, export and compile) the kernel's program for calls of ``n``
+        points and run it once on point 0, e.g. in a thread while earlier stages run."""
+        idx = np.zeros(n, np.int64)
+        jax.block_until_ready(self.dispatch(placed, idx))
 
     def collect(self, placed, idx, out):
         """Numpy outputs of a dispatched call, unverified points recomputed (in calls of

@@ -189,12 +189,32 @@ class Plan:
         stage = self.stage(stage) if isinstance(stage, str) else stage
         chunk, bounds = self.bounds(stage)
         start, stop = bounds[k]
-        kin, defined, prior = (inputs.kin, inputs.defined, inputs.prior) if inputs is not None else (None,) * 3
+        defined = inputs.defined if inputs is not None else None
         gk = self.jitted(stage)
+        return eval_grid(gk, self._place(stage, inputs), start, stop, self.call_size(stage), self.keep(stage, defined))
+
+    def _place(self, stage, inputs):
+        """The stage's groups on the device(s), once per stage and inputs."""
         key = (stage.name, id(inputs))
-        if self._placed.get(stage.name, (None,))[0] != key:  # groups to the device once per stage
-            self._placed[stage.name] = (key, gk.put(self.groups(stage, kin, prior)), inputs)
-        return eval_grid(gk, self._placed[stage.name][1], start, stop, self.call_size(stage), self.keep(stage, defined))
+        if self._placed.get(stage.name, (None,))[0] != key:
+            kin, prior = (inputs.kin, inputs.prior) if inputs is not None else (None, None)
+            self._placed[stage.name] = (key, self.jitted(stage).put(self.groups(stage, kin, prior)), inputs)
+        return self._placed[stage.name][1]
+
+    def prefetch(self, inputs, pool):
+        """Submit to ``pool`` (threads) the loading of the stored programs of the later
+        LAPACK-free stages that read only ``inputs`` (the kinematics outputs), so that XLA
+        loads their executables while the earlier stages run; returns the futures.
+        Without a program store nothing is submitted (tracing would hold the GIL)."""
+        futures = []
+        for stage in self.stages:
+            if stage.name == "kinematics" or not stage.lapack_free or stage.prior is not None:
+                continue
+            gk = self.jitted(stage)
+            if gk.programs is None:
+                continue
+            futures.append(pool.submit(gk.warm, self._place(stage, inputs), self.call_size(stage)))
+        return futures
 
     # the result -------------------------------------------------------------
     def variable_shape(self, stage: st.Stage) -> tuple[int, ...]:

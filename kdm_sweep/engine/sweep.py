@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 from .. import runtime
 from ..io.config import SweepConfig
@@ -49,6 +50,8 @@ class Progress:
 class LocalExecutor:
     """Runs chunks in this process, in order."""
 
+    in_process = True  # run_sweep may load later stages' programs in threads meanwhile
+
     def map(self, plan: Plan, stage: str, ks, inputs):
         for k in ks:
             yield k, plan.run_chunk(stage, k, inputs)
@@ -92,6 +95,7 @@ def run_sweep(cfg: SweepConfig, progress: bool | None = None, store=None, execut
         from .watchdog import default_executor
 
         executor = default_executor()
+    pool, prefetched = None, []
     try:
         if hasattr(executor, "start"):
             executor.start(plan)  # e.g. worker processes, whose start-up overlaps the first stages
@@ -105,10 +109,17 @@ def run_sweep(cfg: SweepConfig, progress: bool | None = None, store=None, execut
             out[stage.name] = _run_stage(plan, stage, here, executor, store, bar)
             if stage.name == "kinematics":
                 inputs = StageInputs(out["kinematics"])
+                if getattr(executor, "in_process", False):  # the later stages' programs load meanwhile
+                    pool = ThreadPoolExecutor(max_workers=2, thread_name_prefix="kdm-prefetch")
+                    prefetched = plan.prefetch(inputs, pool)
             elif stage.name == "conditions":
                 inputs = StageInputs(out["kinematics"], out["conditions"][0])
         bar.close()
+        for f in prefetched:
+            f.exception()  # joined; a failure to load is reported by the stage's own call
     finally:
+        if pool is not None:
+            pool.shutdown(wait=True)
         if own and hasattr(executor, "close"):
             executor.close()
     return build_result(plan, out, {"compute_s": time.perf_counter() - t0, **bar.timings})

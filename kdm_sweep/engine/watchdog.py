@@ -175,6 +175,8 @@ class WatchdogExecutor:
     :func:`~.sweep.run_sweep` closes the executor it creates itself.
     """
 
+    in_process = True  # its LAPACK-free stages: run_sweep may prefetch their programs
+
     def __init__(self, workers: int | None = None, *, min_chunks: int = 8, factor: float = 10.0,
                  floor: float = 60.0, first: float = 300.0, attempts: int = 3, start_timeout: float = 300.0):
         if workers is None:
