@@ -121,11 +121,12 @@ class GridKernel:
             idx = jax.device_put(idx, self._split)
         return self._call("kernel", self.f, placed[0], idx)
 
-    def _call(self, which, f, groups, idx):
+    def _call(self, which, f, groups, idx, compile_only=False):
         """``f(groups, idx)``, through the program cache if there is one. A stored program
-        that fails on its first call (e.g. a payload XLA rejects) is removed and ``f`` runs."""
+        that fails on its first call (e.g. a payload XLA rejects) is removed and ``f`` runs.
+        ``compile_only``: load and compile the program for this call, run nothing."""
         if self.programs is None:
-            return f(groups, idx)
+            return None if compile_only else f(groups, idx)
         memo = self._flat.get(which)
         if memo is None or memo[0] is not groups:  # the same placed groups for a whole stage
             leaves, tree = jax.tree_util.tree_flatten(groups)
@@ -135,7 +136,7 @@ class GridKernel:
         cache, tag = self.programs
         entry = self._calls.get(sig)
         if entry is not None and entry[2]:
-            return entry[0](leaves, idx)
+            return None if compile_only else entry[0](leaves, idx)
         with self._lock:  # a prefetching thread (warm) may be compiling this very program
             if sig not in self._calls:
                 from .programs import flat_program
@@ -145,20 +146,26 @@ class GridKernel:
             entry = self._calls[sig]
             if entry[0] is not None and not entry[2]:
                 try:
-                    out = entry[0](leaves, idx)
+                    out = entry[0].lower(leaves, idx).compile() if compile_only else entry[0](leaves, idx)
                 except Exception:
                     cache.discard(entry[1])
                     entry[0] = None
                 else:
                     entry[2] = True
-                    return out
+                    return None if compile_only else out
+        if compile_only:
+            return None
         return f(groups, idx) if entry[0] is None else entry[0](leaves, idx)
 
     def warm(self, placed, n: int):
-        """Load (or trace, export and compile) the kernel's program for calls of ``n``
-        points and run it once on point 0, e.g. in a thread while earlier stages run."""
+        """Load (or trace and export) the kernel's program for calls of ``n`` points and
+        compile it (from the compilation cache), running nothing: e.g. in a thread while
+        earlier stages run. (``jit``'s ahead-of-time compilation fills the cache its
+        calls use.)"""
         idx = np.zeros(n, np.int64)
-        jax.block_until_ready(self.dispatch(placed, idx))
+        if self.mesh is not None:
+            idx = jax.device_put(idx, self._split)
+        self._call("kernel", self.f, placed[0], idx, compile_only=True)
 
     def collect(self, placed, idx, out):
         """Numpy outputs of a dispatched call, unverified points recomputed (in calls of
