@@ -27,12 +27,31 @@ M3 = np.diag([1.0, 1.0, 3.0])
 LABELS = ("fx,fy,fz,mx,my,mz", "fx,fy,fz", "fx,fy,mz", "fy,mx,my")
 _exact_fast = jax.jit(lambda ctrl, p, om, g: ctrl.passivity_exact(p, om, g))
 _exact_ref = jax.jit(lambda ctrl, p, om, g: ctrl.passivity_exact(p, om, g, fast=False))
+_REFINED: dict = {}
+
+
+def _refined(ctrl, p, omega, fast=True):
+    """The grid stage of an exact sweep: the grid verdict and the refined index (5 values)."""
+    omega = np.asarray(omega, float)
+    key = (omega.tobytes(), fast)
+    if key not in _REFINED:
+        plan = ex.index_plan(omega)
+        _REFINED[key] = jax.jit(lambda c, p_: c.passivity_refined(p_, jnp.asarray(omega), plan, fast=fast))
+    out = _REFINED[key](ctrl, p)
+    if fast and not bool(out[5]):
+        return _refined(ctrl, p, omega, fast=False)
+    return tuple(out[:5])
 
 
 def _exact(ctrl, p, om, g):
-    """As the engine does: the kind's certified fast ν, the reference where not verified."""
+    """As the engine does: the exact test only where the grid says passive; the kind's
+    certified fast ν, the reference where not verified."""
+    if not bool(g[2]):
+        return tuple(float(x) for x in ex.skipped_verdict(g))
     out = _exact_fast(ctrl, p, om, g)
     return out[:4] if bool(out[4]) else _exact_ref(ctrl, p, om, g)[:4]
+
+
 _grid = jax.jit(lambda ctrl, p, om: ctrl.passivity(p, om)[:3])
 _real = jax.jit(lambda ctrl, p: ctrl.realisation(p))
 _Y = jax.jit(lambda ctrl, p, s: ctrl.admittance(s, p))
@@ -60,9 +79,8 @@ def _lam_min_np(ctrl, p, w):
 
 
 def _verdicts(ctrl, p, omega):
-    om = jnp.asarray(omega)
-    g = _grid(ctrl, p, om)
-    return [float(x) for x in g], [float(x) for x in _exact(ctrl, p, om, g)]
+    g = _refined(ctrl, p, omega)
+    return [float(x) for x in g[:3]], [float(x) for x in _exact(ctrl, p, jnp.asarray(omega), g)]
 
 
 def _prop5_bound(a, b, kp, M):
@@ -167,9 +185,11 @@ def test_force_fast_nu_and_reference_give_the_same_exact_outputs(label):
     ctrl = controllers.lookup("force")()
     for seed in range(3):
         p = _matrix_point(seed, label)
-        om = jnp.asarray(np.logspace(-2, 3, 24))
-        g = _grid(ctrl, p, om)
-        fast, ref = _exact_fast(ctrl, p, om, g), _exact_ref(ctrl, p, om, g)
+        om = np.logspace(-2, 3, 24)
+        gf, gr = _refined(ctrl, p, om), _refined(ctrl, p, om, fast=False)
+        assert abs(float(gf[3]) - float(gr[3])) <= 1e-9 and [bool(gf[2])] == [bool(gr[2])]
+        g = tuple(jnp.asarray(x) for x in gf[:2]) + (jnp.asarray(True),) + tuple(gf[3:])  # as if passive: both paths
+        fast, ref = _exact_fast(ctrl, p, jnp.asarray(om), g), _exact_ref(ctrl, p, jnp.asarray(om), g)
         assert bool(fast[4]) and bool(ref[4])
         assert abs(float(fast[0]) - float(ref[0])) <= 1e-9
         assert [bool(fast[k]) for k in (2, 3)] == [bool(ref[k]) for k in (2, 3)]

@@ -70,8 +70,8 @@ def test_golden_values_have_not_moved(name):
 @pytest.mark.parametrize("name", NAMES)
 def test_exact_verdict_only_moves_towards_the_truth(name):
     """The refined index is at most the grid minimum, ``passive`` implies ``passive_grid``,
-    and on these sweeps the exact test decided every point the grid calls passive (2 of
-    384 grid-non-passive points of ``damping_velocity_selection`` have a singular Φ_R(σ))."""
+    the exact test decided every point the grid calls passive on these sweeps, and a
+    grid-non-passive point is final (certified: the exact stage does not run there)."""
     res = _result(name)
     v = res.variables
     if "passivity_index_grid" not in v:
@@ -81,8 +81,7 @@ def test_exact_verdict_only_moves_towards_the_truth(name):
     np.testing.assert_array_equal(v["passive"].mask, v["passive_grid"].mask)
     assert np.all(v["passivity_index"].data[d] <= v["passivity_index_grid"].data[d] + 1e-15)
     assert np.all(v["passive"].data[d] <= v["passive_grid"].data[d])
-    assert np.all(v["passive_certified"].data[d & (v["passive_grid"].data == 1)] == 1)
-    assert np.mean(v["passive_certified"].data[d]) > 0.99
+    assert np.all(v["passive_certified"].data[d] == 1)
 
 
 @pytest.mark.parametrize("name", NAMES)

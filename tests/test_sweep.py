@@ -155,7 +155,8 @@ def _lowered_lapack_calls(plan, stage):
 
     kin_stage = plan.stage("kinematics")
     kin = [np.asarray(x) for x in jax.jit(jax.vmap(kin_stage.kernel))(plan.Q[:2])]
-    prior = (np.zeros(2), np.ones(2), np.ones(2, bool)) if stage.prior else None  # the grid verdict's types
+    # the grid stage's outputs (index_grid, omega_grid, passive_grid, index, omega)
+    prior = (np.zeros(2), np.ones(2), np.ones(2, bool), np.zeros(2), np.ones(2)) if stage.prior else None
     args = [jax.tree_util.tree_map(lambda a: np.asarray(a)[np.arange(2) % len(a)], g)
             for g in plan.groups(stage, kin, prior)]
     text = jax.jit(jax.vmap(stage.kernel)).lower(*args).as_text()
@@ -196,6 +197,14 @@ def test_keep_selects_exactly_the_points_where_assumption1_holds():
         got = plan.keep(stage, defined)(idx)
         multi = np.unravel_index(idx, sizes)
         assert np.array_equal(got, np.array([defined[c, s] for c, s in zip(multi[0], multi[2])]))
+    # the exact verdict also needs the grid's passive (prior output 2): computed only where it can change
+    stage = plan.stage("passivity_exact")
+    idx = np.arange(int(np.prod(plan.sizes(stage))))
+    grid_passive = rng.random(len(idx)) < 0.3
+    prior = (np.zeros(len(idx)), np.ones(len(idx)), grid_passive.astype(np.int8), np.zeros(len(idx)), np.ones(len(idx)))
+    got = plan.keep(stage, defined, prior)(idx)
+    multi = np.unravel_index(idx, plan.sizes(stage))
+    assert np.array_equal(got, grid_passive & np.array([defined[c, s] for c, s in zip(multi[0], multi[2])]))
 
 
 def test_size_estimate_is_the_declared_variables(paper):

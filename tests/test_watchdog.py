@@ -4,7 +4,8 @@ or crashed chunk recomputed in a fresh worker, the numbers bitwise an in-process
 The sweep: velocity control on mc2e, passivity only (8 ω), 126 points in chunks of 16.
 Its LAPACK stages are ``passivity_exact`` (``eig`` of the Möbius-mapped pencil) and, as
 long as the kind's grid test uses ``eigvalsh``, ``passivity``; the faults hit the
-last one (``STAGE``). Deadlines are tight (2 s floor) so that a forced stall costs
+last one of 8 chunks (``STAGE``: ``passivity``; the exact stage, gated on the grid
+verdict, runs in one longer chunk). Deadlines are tight (2 s floor) so that a forced stall costs
 seconds; the first chunk of a stage in a worker has 120 s (it compiles)."""
 
 import dataclasses
@@ -55,7 +56,7 @@ def _cfg(chunk=16):
 LAPACK = [s.name for s in Plan(_cfg()).stages if not s.lapack_free]
 if not LAPACK:  # pragma: no cover - every stage of the sweep became LAPACK-free
     pytest.skip("the test sweep has no LAPACK stage left: pick one that has", allow_module_level=True)
-STAGE = LAPACK[-1]
+STAGE = [s for s in LAPACK if Plan(_cfg()).stage(s).gate is None][-1]  # 8 chunks (the gated exact stage has 1)
 
 
 def _fast(workers=2, **kw):
@@ -98,7 +99,10 @@ def _pool_run(cfg, tmp_path, ex):
 
 def test_which_stages_go_to_the_pool():
     plan = Plan(_cfg())
-    assert "passivity_exact" in LAPACK and all(len(plan.bounds(plan.stage(s))[1]) == 8 for s in LAPACK)
+    assert "passivity_exact" in LAPACK
+    # 126 points in chunks of 16; the gated exact stage (only where the grid says passive) in chunks 8x longer
+    assert [len(plan.bounds(plan.stage(s))[1]) for s in LAPACK] == [8 if plan.stage(s).gate is None else 1
+                                                                    for s in LAPACK]
     ex = WatchdogExecutor(workers=2)
     assert ex.uses_pool(plan)
 

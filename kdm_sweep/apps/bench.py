@@ -82,7 +82,7 @@ import numpy as np
 
 from ..controllers.base import Point
 from ..controllers.force import Force, force_nu_fast, force_nu_reference
-from ..engine.batching import SAFE_CHUNK, GridKernel, eval_grid
+from ..engine.batching import SAFE_CHUNK, GridKernel, eval_grid, padded_batches
 from ..engine.plan import LANES_PER_DEVICE
 from ..io.config import all_selections, selection_matrix
 from ..physics import environment as env
@@ -353,22 +353,45 @@ def kdm_w1(w, J, lanes=None):
 
 
 def kdm_w1_exact(w, J):
-    """The sweep's two passivity stages on W1's points: the grid verdict (fast path,
-    ``eigvalsh`` fallback; sharded) and the exact test from it (LAPACK, one device).
-    Returns ``(grid outputs, exact outputs, grid s, exact s)``."""
+    """The sweep's passivity stages on W1's points, as ``[frequency] exact`` runs them: the
+    grid verdict alone (``exact = false``; fast path, ``eigvalsh`` fallback; sharded), the
+    grid stage with the refined index (sharded), and the exact verdict where the grid says
+    passive (LAPACK, one device, calls of ``GATED_CALL``). Returns ``(grid outputs, exact
+    outputs, grid s, refined-grid s, exact s)``."""
+    from ..physics import exact_passivity as ex
+
     M, B, Kp, Ki = (jnp.asarray(w[k]) for k in ("M", "B", "Kp", "Ki"))
     om = jnp.asarray(w["omega"])
+    plan = ex.index_plan(w["omega"])
     ctrl = Force()
     pt = lambda J_, S: Point(J_, M, Kp, Ki, B, S)  # noqa: E731
     Ns = len(w["S"])
     total = len(J) * Ns
+    gk_batch = max(1, LANES_PER_DEVICE // len(om))
     gk = GridKernel(lambda J_, S: ctrl.passivity(pt(J_, S), om), (len(J), Ns),
                     lambda J_, S: ctrl.passivity_reference(pt(J_, S), om), shard=True)
-    grid, t_grid, _ = _timed(gk, gk.put([J, w["S"]]), total, gk.devices * max(1, LANES_PER_DEVICE // len(om)))
+    _, t_grid, _ = _timed(gk, gk.put([J, w["S"]]), total, gk.devices * gk_batch)
+    rk = GridKernel(lambda J_, S: ctrl.passivity_refined(pt(J_, S), om, plan), (len(J), Ns),
+                    lambda J_, S: ctrl.passivity_refined(pt(J_, S), om, plan, fast=False)[:5], shard=True)
+    batch = rk.devices * max(1, LANES_PER_DEVICE // (len(plan.samples) + ex.INDEX_BASINS * (ex.GOLDEN_ITERS + 3)))
+    grid, t_refined, _ = _timed(rk, rk.put([J, w["S"]]), total, batch)
     ek = GridKernel(lambda J_, S, g: ctrl.passivity_exact(pt(J_, S), om, g), (len(J), Ns),
                     lambda J_, S, g: ctrl.passivity_exact(pt(J_, S), om, g, fast=False)[:4], shard=False)
-    exact, t_exact, _ = _timed(ek, ek.put([J, w["S"], tuple(grid)]), total, 512)
-    return grid, exact, t_grid, t_exact
+    placed = ek.put([J, w["S"], tuple(grid)])
+    gated = np.flatnonzero(np.asarray(grid[2]) != 0)
+    exact = [np.array(x) for x in ex.skipped_verdict(tuple(grid))]
+    t_exact = 0.0
+    if len(gated):
+        from ..engine.stages import GATED_CALL
+
+        jax.block_until_ready(ek.dispatch(placed, np.resize(gated, GATED_CALL)))  # compile, untimed
+        t0 = time.perf_counter()
+        for idx, e in padded_batches(gated, GATED_CALL):
+            out = ek.collect(placed, idx, ek.dispatch(placed, idx))
+            for x, o in zip(exact, out):
+                x[idx[:e]] = o[:e]
+        t_exact = time.perf_counter() - t0
+    return grid, exact, t_grid, t_refined, t_exact
 
 
 def kdm_closed_loop(J, M, r, B, Kp, Ki, S, K, kr=0.0, chunk=None):
@@ -779,14 +802,20 @@ def end_to_end(bench_dir=None, reduced=False, reps=2, parallel_peers=False, work
             plan = _peer_inputs(cfg, inp)
             runs = [timed_process(kdm_command() + ["run", str(sweep), "-o", str(out), "--force", "--quiet"])
                     for _ in range(reps)]
-            for wall, rss, rc, text_ in runs:
+            exact = []  # the same sweep with the default [frequency] exact = true: what the exact test costs
+            if cfg.has_passivity:
+                xsweep = d / f"{key}_exact.toml"
+                xsweep.write_text("\n".join(ln for ln in text.splitlines() if ln.replace(" ", "") != "exact=false"))
+                exact = [timed_process(kdm_command() + ["run", str(xsweep), "-o", str(d / f"{key}_exact.h5"),
+                                                        "--force", "--quiet"]) for _ in range(reps)]
+            for wall, rss, rc, text_ in runs + exact:
                 if rc != 0:
                     raise RuntimeError(f"kdm-sweep run {fname}: exit {rc}\n{text_[-2000:]}")
-            jobs.append((key, label, target, cfg, plan, out, inp, pout, runs))
+            jobs.append((key, label, target, cfg, plan, out, inp, pout, runs, exact))
         peer_env = dict(os.environ)
         if parallel_peers:
             peer_env.update({k: "1" for k in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")})
-        cmds = [[sys.executable, str(peer_script), str(inp), str(pout)] for *_, inp, pout, _ in jobs]
+        cmds = [[sys.executable, str(peer_script), str(inp), str(pout)] for *_, inp, pout, _, _ in jobs]
         if parallel_peers:
             from concurrent.futures import ThreadPoolExecutor
 
@@ -794,7 +823,7 @@ def end_to_end(bench_dir=None, reduced=False, reps=2, parallel_peers=False, work
                 peers = list(ex.map(lambda c: timed_process(c, env=peer_env), cmds))
         else:
             peers = [timed_process(c, env=peer_env) for c in cmds]
-        for (key, label, target, cfg, plan, out, inp, pout, runs), (pw, prss, prc, ptext) in zip(jobs, peers):
+        for (key, label, target, cfg, plan, out, inp, pout, runs, exact), (pw, prss, prc, ptext) in zip(jobs, peers):
             if prc != 0:
                 raise RuntimeError(f"numpy peer {key}: exit {prc}\n{ptext[-2000:]}")
             walls = [r[0] for r in runs]
@@ -805,6 +834,9 @@ def end_to_end(bench_dir=None, reduced=False, reps=2, parallel_peers=False, work
                     "peer_compute_s": float(np.load(pout)["seconds"]), "ratio": pw / best, "target": target,
                     "target_met": None if target is None else pw / best >= target,
                     **_compare(plan, out, pout)}
+            if exact:
+                case["kdm_exact_s"] = _stats([r[0] for r in exact])
+                case["exact_over_grid"] = min(r[0] for r in exact) / best
             res["cases"][key] = case
     res["agree"] = all(c["agree"] for c in res["cases"].values())
     return res
@@ -870,7 +902,7 @@ def _w1_w2(reduced, scale, control_points, do_w1, do_w2):
         rng = np.random.default_rng(0)
         pts = [(int(rng.integers(len(J))), int(rng.integers(Ns))) for _ in range(control_points)]
         idx_c, t_c1, t_isp, isp = control_w1(w, J, pts)
-        pgrid, exact, t_grid, t_exact = kdm_w1_exact(w, J)
+        pgrid, exact, t_grid, t_refined, t_exact = kdm_w1_exact(w, J)
         ex_passive = np.asarray(exact[2]).reshape(len(J), Ns)
         res["W1"] = {
             "evaluations": evals1, "values": int(idx_k.size),
@@ -885,7 +917,11 @@ def _w1_w2(reduced, scale, control_points, do_w1, do_w2):
             "gflops": evals1 / t_k1 * FLOPS_W1 / 1e9}
         res["W1_exact"] = {
             "points": int(len(J) * Ns), "grid_s_per_point": t_grid / (len(J) * Ns),
-            "exact_s_per_point": t_exact / (len(J) * Ns), "exact_over_grid": t_exact / t_grid,
+            "refined_grid_s_per_point": t_refined / (len(J) * Ns),
+            "gated_points": int(np.sum(np.asarray(pgrid[2]) != 0)),
+            "exact_s_per_gated_point": t_exact / max(1, int(np.sum(np.asarray(pgrid[2]) != 0))),
+            "exact_s_per_point": (t_refined + t_exact) / (len(J) * Ns),
+            "exact_over_grid": (t_refined + t_exact) / t_grid,
             "exact_over_ispassive": (t_exact / (len(J) * Ns)) / t_isp if t_isp > 0 else None,
             "certified_fraction": float(np.mean(exact[3])),
             "passive": int(np.sum(exact[2])), "passive_grid": int(np.sum(pgrid[2])),
@@ -974,6 +1010,10 @@ def _format_e2e(e):
         rows.append(f"  {c['label']:11} {size:38} kdm first {k['runs'][0]:6.2f} s, best {k['min']:6.2f} s "
                     f"({c['kdm_rss_mb']:.0f} MB)  NumPy {c['peer_s']:7.2f} s ({c['peer_rss_mb']:.0f} MB)  "
                     f"ratio {c['ratio']:6.2f}x{tgt}; " + ", ".join(agree))
+        if "kdm_exact_s" in c:
+            x = c["kdm_exact_s"]
+            rows.append(f"  {'':11} with the default exact = true: first {x['runs'][0]:6.2f} s, best {x['min']:6.2f} s: "
+                        f"{c['exact_over_grid']:.2f}x the exact = false run")
     return rows
 
 
@@ -991,8 +1031,11 @@ def format_bench(res) -> str:
             f"  python-control     {w1['control_evals_per_s'] / 1e6:8.3f} M eval/s   ratio {w1['ratio_vs_control']:.1f}x; "
             f"ispassive {1e3 * w1['ispassive_s_per_system']:.1f} ms/system",
             f"  agreement: max|Δ index| NumPy {w1['max_abs_diff_numpy']:.2e}, python-control {w1['max_abs_diff_control']:.2e}",
-            f"W1 exact Property 1 (grid-free) at {we['points']:,} points: {1e6 * we['exact_s_per_point']:.0f} us/point "
-            f"against the grid test's {1e6 * we['grid_s_per_point']:.1f} us/point ({we['exact_over_grid']:.1f}x); "
+            f"W1 exact Property 1 (grid-free) at {we['points']:,} points: grid + global index "
+            f"{1e6 * we['refined_grid_s_per_point']:.1f} us/point, exact verdict at the {we['gated_points']:,} "
+            f"grid-passive points {1e6 * we['exact_s_per_gated_point']:.0f} us/point; in all "
+            f"{1e6 * we['exact_s_per_point']:.1f} us/point against the grid test's "
+            f"{1e6 * we['grid_s_per_point']:.1f} us/point ({we['exact_over_grid']:.2f}x); "
             f"ispassive {1e3 * w1['ispassive_s_per_system']:.1f} ms/system",
             f"  passive {we['passive']:,} (grid {we['passive_grid']:,}), certified {100 * we['certified_fraction']:.2f} %, "
             f"index lowered by <= {we['max_index_drop']:.1e}; agrees with ispassive on {we['ispassive_checked']}: "

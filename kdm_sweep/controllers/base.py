@@ -154,15 +154,27 @@ class Controller(abc.ABC):
         :func:`kdm_sweep.physics.admittance.pi_realisation`)."""
 
     def nu_function(self, p: Point, fast: bool = True):
-        """``ω -> (ν(ω), verified)`` at one ω. Default: ``eigvalsh`` (always verified); a
+        """``ω (array) -> (ν(ω), verified)``. Default: ``eigvalsh`` (always verified); a
         kind with a certified fast path returns it for ``fast``."""
         return exact.reference_nu(lambda s: self.admittance(s, p))
 
+    def passivity_refined(self, p: Point, omega, plan: exact.IndexPlan, fast: bool = True):
+        """``(index_grid, ω_grid, passive_grid, index, ω at the index, verified)``: the grid
+        verdict of :meth:`passivity` from ν on the grid points of ``plan`` and the global
+        index over ``[ω_1, ω_W]`` refined from all its samples
+        (:func:`~kdm_sweep.physics.exact_passivity.refined_index`)."""
+        nu = self.nu_function(p, fast)
+        v, ok = nu(jnp.asarray(plan.samples))
+        g_index, g_omega = pas.grid_index(v[plan.grid], omega)
+        passive = pas.property1(*self.closed_forms(p), g_index, self.tol)
+        index, where, ok2 = exact.refined_index(nu, plan, v)
+        return g_index, g_omega, passive, index, where, jnp.all(ok) & ok2
+
     def passivity_exact(self, p: Point, omega, grid, fast: bool = True):
         """``(passivity_index, passivity_omega, passive, certified, verified)``: Property 1
-        decided without a grid, the index refined over ``[ω_1, ω_W]``; ``grid`` is this
-        point's :meth:`passivity` verdict ``(index, ω, passive)`` (SPEC §4). Where
-        ``verified`` is False, recompute with ``fast=False``."""
+        decided over the whole axis without a grid, at a point whose grid verdict is
+        passive; ``grid``: this point's :meth:`passivity_refined` outputs but the flag.
+        Where ``verified`` is False, recompute with ``fast=False``."""
         return exact.exact_verdict(self.nu_function(p, fast), self.realisation(p), self.closed_forms(p),
                                    omega, grid, self.tol)
 

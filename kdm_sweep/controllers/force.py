@@ -238,10 +238,7 @@ class Force(Controller):
             return super().nu_function(p, fast)
         blocks = spectral.force_block_factors(force_modal_factors(p.J, p.M, p.B, p.Kp, p.Ki, p.S), p.J)
 
-        def nu(w):
-            v, ok = spectral.force_nu_checked(blocks, w[None])
-            return v[0], ok[0]
-        return nu
+        return lambda w: spectral.force_nu_checked(blocks, w)
 
     def passivity(self, p: Point, omega):
         return force_passivity_fast(p.J, p.M, p.B, p.Kp, p.Ki, p.S, omega, self.tol)

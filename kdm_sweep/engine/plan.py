@@ -169,19 +169,25 @@ class Plan:
         chunk, _ = self.bounds(stage)
         return -(-(self.batch(stage) or chunk) // ndev) * ndev
 
-    def keep(self, stage: st.Stage, defined):
+    def keep(self, stage: st.Stage, defined, prior=None):
         """Flat indices -> bool: the points of a ``defined_only`` stage where Assumption 1
         holds (``defined``: (configuration, selection)); elsewhere they are undefined and
-        stored masked, so they are not computed."""
-        if defined is None or not stage.defined_only:
+        stored masked, so they are not computed. A gated stage also needs its ``prior``
+        output ``gate`` nonzero there."""
+        gate = None if stage.gate is None or prior is None else np.asarray(prior[stage.gate]) != 0
+        if (defined is None or not stage.defined_only) and gate is None:
             return None
         sizes = self.sizes(stage)
-        ic, isel = stage.axes.index("config"), stage.axes.index("selection")
-        defined = np.asarray(defined, bool).reshape(sizes[ic], sizes[isel])
+        if defined is not None and stage.defined_only:
+            ic, isel = stage.axes.index("config"), stage.axes.index("selection")
+            defined = np.asarray(defined, bool).reshape(sizes[ic], sizes[isel])
+        else:
+            defined = None
 
         def keep(idx):
-            multi = np.unravel_index(idx, sizes)
-            return defined[multi[ic], multi[isel]]
+            ok = np.ones(len(idx), bool) if defined is None else defined[np.unravel_index(idx, sizes)[ic],
+                                                                         np.unravel_index(idx, sizes)[isel]]
+            return ok if gate is None else ok & gate[idx]
         return keep
 
     def run_chunk(self, stage, k: int, inputs: StageInputs | None = None):
@@ -190,8 +196,17 @@ class Plan:
         chunk, bounds = self.bounds(stage)
         start, stop = bounds[k]
         defined = inputs.defined if inputs is not None else None
+        prior = inputs.prior if inputs is not None else None
         gk = self.jitted(stage)
-        return eval_grid(gk, self._place(stage, inputs), start, stop, self.call_size(stage), self.keep(stage, defined))
+        keep = self.keep(stage, defined, prior)
+        out = eval_grid(gk, self._place(stage, inputs), start, stop, self.call_size(stage), keep)
+        if stage.gate is None or prior is None:
+            return out
+        idx = np.arange(start, stop)
+        skip = ~keep(idx)
+        fill = stage.skipped(tuple(np.asarray(p)[idx] for p in prior))
+        return [np.where(skip.reshape((-1,) + (1,) * (o.ndim - 1)), np.asarray(f, o.dtype).reshape(o.shape), o)
+                for o, f in zip(out, fill)]
 
     def _place(self, stage, inputs):
         """The stage's groups on the device(s), once per stage and inputs."""

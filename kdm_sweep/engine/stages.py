@@ -38,6 +38,7 @@ from ..controllers.joint_torque import joint_torque_passivity, joint_torque_pass
 from ..io.result import BOOL_ATTRS
 from ..physics import conditions as cond
 from ..physics import environment as env
+from ..physics import exact_passivity as exact
 
 __all__ = ["Stage", "VariableSpec", "Kinematics", "GROUP_DIMS", "kinematics", "conditions", "prop2",
            "kind_conditions", "passivity", "passivity_exact", "closed_loop", "gain_matrices", "point"]
@@ -52,6 +53,10 @@ CHUNK_FACTOR = {"kinematics": 8, "conditions": 32, "prop2": 8, "passivity": 4, "
 # padded: 2,048-point calls waste less of the chunk than one 16,384-point call (measured
 # on 16x W2, 24 % undefined: 2.64 s against 2.95 s warm; W3, none undefined: the same).
 CALL_POINTS = {"closed_loop": 2048}
+# A gated stage (the exact verdict: only where the grid says passive, ~6 % of W1's
+# points) runs chunks this many times longer, in calls of GATED_CALL points, so that its
+# calls are full and few (GATED_CALL <= SAFE_CHUNK: it may have LAPACK calls).
+GATED_FACTOR, GATED_CALL = 8, 64
 
 
 @dataclass(frozen=True)
@@ -90,9 +95,13 @@ class Stage:
     lanes: int | None = None
     defined_only: bool = False
     prior: str | None = None  # its kernel's last argument: that stage's outputs at the same point
+    gate: int | None = None  # computed only where that output of ``prior`` is nonzero ...
+    skipped: Callable | None = field(default=None, compare=False)  # ... elsewhere: skipped(prior outputs)
 
     @property
     def chunk_factor(self) -> int:
+        if self.gate is not None:
+            return GATED_FACTOR
         return CHUNK_FACTOR.get(self.name, 1) if self.lapack_free else 1
 
 
@@ -197,14 +206,23 @@ def kind_conditions(cfg) -> Stage | None:
 def passivity(cfg, omega) -> Stage:
     """Property 1 of the controller's admittance on the sweep's ω grid (SPEC §4), by its own
     kernel. With the exact test (``frequency.exact``, default) its variables are the
-    ``_grid`` ones and :func:`passivity_exact` stores the plain names."""
+    ``_grid`` ones, the kernel also refines the global index over the band
+    (:meth:`~kdm_sweep.controllers.Controller.passivity_refined`, passed on to
+    :func:`passivity_exact`, which stores the plain names)."""
     ctrl, om = cfg.controller, jnp.asarray(omega)
     tag, what = ("_grid", " on the omega grid") if cfg.exact_passivity else ("", "")
+    if cfg.exact_passivity:
+        plan = exact.index_plan(omega)
+        kernel = lambda kin, g, S: ctrl.passivity_refined(point(kin.J, kin.M, g, S), om, plan)  # noqa: E731
+        fallback = lambda kin, g, S: ctrl.passivity_refined(point(kin.J, kin.M, g, S), om, plan, fast=False)[:5]  # noqa: E731
+        lanes = len(plan.samples) + exact.INDEX_BASINS * (exact.GOLDEN_ITERS + 3)
+    else:
+        kernel = lambda kin, g, S: ctrl.passivity(point(kin.J, kin.M, g, S), om)  # noqa: E731
+        fallback = lambda kin, g, S: ctrl.passivity_reference(point(kin.J, kin.M, g, S), om)  # noqa: E731
+        lanes = len(omega)
     return Stage(
-        "passivity", ("config", "gains", "selection"),
-        lambda kin, g, S: ctrl.passivity(point(kin.J, kin.M, g, S), om),
-        fallback=lambda kin, g, S: ctrl.passivity_reference(point(kin.J, kin.M, g, S), om),
-        lapack_free=ctrl.lapack_free("passivity", cfg.n), lanes=len(omega), defined_only=True, variables=(
+        "passivity", ("config", "gains", "selection"), kernel, fallback=fallback,
+        lapack_free=ctrl.lapack_free("passivity", cfg.n), lanes=lanes, defined_only=True, variables=(
             VariableSpec("passivity_index" + tag, 0, attrs={"long_name": "min of nu" + what}, masked=True),
             VariableSpec("passivity_omega" + tag, 1, attrs={"long_name": "omega at the min" + what, "units": "rad/s"},
                          masked=True),
@@ -213,14 +231,16 @@ def passivity(cfg, omega) -> Stage:
 
 
 def passivity_exact(cfg, omega) -> Stage:
-    """Property 1 decided without a grid and the index refined over ``[ω_1, ω_W]``
-    (:mod:`kdm_sweep.physics.exact_passivity`), from the grid stage's verdict at the point."""
+    """Property 1 decided over the whole axis without a grid
+    (:mod:`kdm_sweep.physics.exact_passivity`), computed only where the grid verdict is
+    passive (``gate``); elsewhere the grid's 0 is final and the index is the grid
+    stage's refined one (:func:`~kdm_sweep.physics.exact_passivity.skipped_verdict`)."""
     ctrl, om = cfg.controller, jnp.asarray(omega)
     return Stage(
         "passivity_exact", ("config", "gains", "selection"),
         lambda kin, g, S, grid: ctrl.passivity_exact(point(kin.J, kin.M, g, S), om, grid),
         fallback=lambda kin, g, S, grid: ctrl.passivity_exact(point(kin.J, kin.M, g, S), om, grid, fast=False)[:4],
-        defined_only=True, prior="passivity", variables=(
+        defined_only=True, prior="passivity", gate=2, skipped=exact.skipped_verdict, variables=(
             VariableSpec("passivity_index", 0, attrs={"long_name": "inf of nu over [omega_1, omega_W], refined"},
                          masked=True),
             VariableSpec("passivity_omega", 1, attrs={"long_name": "omega at the inf", "units": "rad/s"},
@@ -228,7 +248,7 @@ def passivity_exact(cfg, omega) -> Stage:
             VariableSpec("passive", 2, "i1", dict(BOOL_ATTRS, long_name="Property 1 verdict, grid-free"),
                          masked=True),
             VariableSpec("passive_certified", 3, "i1", dict(
-                BOOL_ATTRS, long_name="1: passive decided grid-free; 0: Phi singular for all s, grid verdict"),
+                BOOL_ATTRS, long_name="1: passive decided grid-free; 0: Phi singular for all s, grid and tails"),
                 masked=True)))
 
 

@@ -1,5 +1,6 @@
-"""Property 1's condition (3), ``H(ω) ⪰ 0`` for every ω > 0, decided without a frequency
-grid; and the passivity index refined between grid points (SPEC §4, docs/notes.md).
+"""Property 1's condition (3), ``H(ω) ⪰ 0`` for every ``0 < ω < ∞``, decided without a
+frequency grid, and the global passivity index over the band (docs/format.md §4,
+docs/notes.md "Property 1").
 
 Every kind gives a realisation ``Y(s) = C (sI - A)^-1 Bm`` (strictly proper, 2n states,
 :meth:`kdm_sweep.controllers.Controller.realisation`). On the imaginary axis
@@ -7,44 +8,62 @@ Every kind gives a realisation ``Y(s) = C (sI - A)^-1 Bm`` (strictly proper, 2n 
 
     Φ(s) = C (sI - A)^-1 Bm - Bmᵀ (sI + Aᵀ)^-1 Cᵀ,   Ā = diag(A, -Aᵀ), B̄ = [Bm; -Cᵀ], C̄ = [C, Bmᵀ], D̄ = 0
 
-1. **Range.** ``col H(ω) ⊆ R = col C + col Bmᵀ`` for every ω, so ``H ⪰ 0`` iff
-   ``Qᵀ H Q ⪰ 0`` for an orthonormal basis ``Q`` of ``R`` (:func:`range_basis`). The
-   directions outside ``R`` (e.g. the ``6 - n`` of ``range J`` for S = I) are padded
-   with a constant ``c I``: they add no zeros.
-2. **Zeros.** An eigenvalue of ``H(ω)`` changes sign only where ``det Φ_R(jω) = 0``.
-   ``D̄ = 0``, so the zeros are taken after the Möbius map ``s = σ + 1/p`` (σ off both
-   axes), which makes the feedthrough ``D̂ = Φ_R(σ)`` regular: with ``F = (σI - Ā)^-1``,
-   ``Φ_R(σ + 1/p) = D̂ + Ĉ (pI - Â)^-1 B̂``, ``Â = -F``, ``B̂ = F B̄``, ``Ĉ = -C̄ F``, and
-   the zeros are ``p = eig(Â - B̂ D̂^-1 Ĉ)`` (4n of them; ``p = 0`` is ``s = ∞``).
-3. **Verdict.** The breakpoints ``|Im s_i|`` of *every* zero (off-axis zeros only add
-   breakpoints, so no tolerance decides which zeros lie on the axis), clipped to
-   ``[ω_lo, ω_hi]``, cut the axis into intervals on each of which the inertia of ``H`` is
-   constant; ν is tested once inside each (geometric mean). Outside
-   ``[ω_lo, ω_hi] = [min(ω_1, |λ|_min)/100, 100 max(ω_W, |λ|_max)]`` (λ: the poles) the
-   closed forms at 0 and ∞ decide, as on the grid. ``certified`` is False where
-   ``D̂`` is singular to ``RCOND`` (``Φ_R`` singular for every s); the verdict there is
-   the grid's.
-4. **Index.** ν is minimised by golden-section search in ``log ω`` inside the band
-   ``[ω_1, ω_W]``: in the two grid cells around the grid's minimum, and in the interval
-   (between breakpoints) with the lowest tested ν. The index is the least of those, the
-   tested points in the band and the grid minimum: a refinement only moves it towards
-   the infimum.
+**Verdict** (:func:`exact_verdict`, run only where the grid verdict is passive: it can
+only remove passivity, :func:`skipped_verdict` elsewhere).
+
+1. *Range.* ``col H(ω) ⊆ R = col C + col Bmᵀ`` for every ω, so ``H ⪰ 0`` iff
+   ``Qᵀ H Q ⪰ 0`` for an orthonormal basis ``Q`` of ``R`` (:func:`range_basis`); the
+   directions outside ``R`` are padded with a constant ``c I`` (they add no zeros).
+2. *Breakpoints.* An eigenvalue of ``H(ω)`` changes sign only where
+   ``det Φ_R(jω) = 0``. ``D̄ = 0``, so the zeros are taken after the Möbius map
+   ``s = σ + 1/p`` (σ off both axes): ``p = eig(Â - B̂ D̂^-1 Ĉ)``, 4n of them
+   (:func:`popov_zeros`). ``|Im s|`` of *every* zero off the real axis is a breakpoint
+   (an off-axis zero only adds one); none is clipped to the grid: the breakpoints in
+   ``[ω_lo, ω_hi] = [min(ω_1, |λ|_min) / BAND_PAD, BAND_PAD · max(ω_W, |λ|_max)]``
+   (λ the poles, ``BAND_PAD = 1e4``) cut it into intervals of constant inertia, and
+   ν is tested once inside each (geometric mean) and at both ends.
+3. *Tails.* ``(0, ω_lo)`` and ``(ω_hi, ∞)`` are decided by the expansions: at ∞
+   ``H(ω) = H_1/ω + H_2/ω² + O(ω⁻³)``, ``H_1 = -j(M_1 - M_1ᵀ)``,
+   ``H_2 = -(M_2 + M_2ᵀ)``, ``M_k = C A^(k-1) Bm`` (Markov parameters): ``H_1 = 0`` and
+   ``M_1 ⪰ 0`` (closed forms), ``H_2 ⪰ 0`` (:func:`tail_conditions`), and where
+   ``H_2`` is singular the next terms' sign is the one ν has at ``ω_hi``, already in
+   the ``1/ω²`` regime; at 0 the residue ``K_0`` Hermitian PSD (the ``1/ω`` term,
+   closed forms) and ν at ``ω_lo``.
+4. ``certified`` is False where ``D̂`` is singular to ``RCOND`` (``Φ_R`` singular
+   for every s): the breakpoints are then unknown and the verdict rests on the grid,
+   the tails and the band's end tests.
+
+**Index** (:func:`refined_index`, every defined point, in the grid stage). ν is
+sampled on the grid plus :data:`SAMPLES_PER_DECADE` points per decade where the
+grid is coarser (:func:`index_plan`, static); the ``INDEX_BASINS`` lowest local
+minima of the samples (each a basin) are refined by golden-section search in
+``log ω`` over their two neighbouring cells, ``GOLDEN_ITERS`` steps, then one
+parabolic step through the best three points. The index is the least value
+evaluated, so it only moves towards the infimum; the verdict stage's in-band tests
+may lower it further.
 """
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from . import passivity as pas
 
-__all__ = ["range_basis", "popov_zeros", "reference_nu", "exact_verdict", "RCOND", "GOLDEN_ITERS", "BAND_PAD",
-           "SIGMA_DIRECTION"]
+__all__ = ["range_basis", "popov_zeros", "reference_nu", "exact_verdict", "skipped_verdict", "tail_conditions",
+           "IndexPlan", "index_plan", "refined_index", "RCOND", "GOLDEN_ITERS", "BAND_PAD", "SIGMA_DIRECTION",
+           "SAMPLES_PER_DECADE", "INDEX_BASINS", "REAL_ZERO_REL"]
 
-RCOND = 1e-10  # D̂ = Φ_R(σ) regular to this (1-norm-free: σ_min / σ_max)
-GOLDEN_ITERS = 20  # bracket x 0.618^20 = 7e-5 of its log width: ν within ~1e-8 of a smooth minimum
-BAND_PAD = 100.0  # [ω_lo, ω_hi]: the grid and the poles, two decades wider on each side
+RCOND = 1e-10  # D̂ = Φ_R(σ) regular to this (σ_min / σ_max)
+GOLDEN_ITERS = 12  # bracket x 0.618^12 = 3e-3 of its log width, then one parabolic step
+INDEX_BASINS = 2  # local minima of the samples refined per point
+SAMPLES_PER_DECADE = 10  # the index's samples: the grid, refined to at least this density
+BAND_PAD = 1e4  # [ω_lo, ω_hi]: the grid and the poles, four decades wider on each side
 SIGMA_DIRECTION = 0.6 + 0.8j  # σ = ρ (0.6 + 0.8j): off the real axis (real poles) and the imaginary one
+REAL_ZERO_REL = 1e-8  # a zero with |Im s| <= this |s| is on the real axis (no breakpoint)
 
 
 def range_basis(C, Bm, rtol=1e-10):
@@ -80,94 +99,147 @@ def popov_zeros(A, Bm, C):
     return s, rcond
 
 
-def _golden_points(a, b):
-    """The two interior points of a golden-section bracket ``[a, b]``."""
-    g = 0.5 * (jnp.sqrt(5.0) - 1.0)
-    return b - g * (b - a), a + g * (b - a)
-
-
 def reference_nu(Y_of_s):
-    """``ω -> (ν(ω), True)`` by ``eigvalsh`` of ``H(ω)``."""
-    return lambda w: (pas.normalized_min_eig(pas.hermitian_part(Y_of_s(1j * w))), jnp.asarray(True))
+    """``ω (array) -> (ν(ω), verified)`` by ``eigvalsh`` of ``H(ω)`` (always verified)."""
+    return lambda w: (pas.nu_curve(Y_of_s, w), jnp.ones(w.shape, bool))
 
 
-def exact_verdict(nu, realisation, closed_forms, omega, grid, tol=pas.DEFAULT_TOL, iters=GOLDEN_ITERS):
-    """``(passivity_index, passivity_omega, passive, certified, verified)`` (module docstring).
+def tail_conditions(realisation, tol=pas.DEFAULT_TOL):
+    """``H_2 = -(M_2 + M_2ᵀ) ⪰ 0`` with ``M_2 = C A Bm``: the ``1/ω²`` term of ``H`` at
+    ω -> ∞, necessary once ``H_1 = -j(M_1 - M_1ᵀ)`` vanishes (the closed form tests
+    that). The PSD test is relative to ``max(max|H_2|, ρ max|M_1|)`` (ρ: the RMS size of
+    A, the frequency scale), so a term that vanishes but for rounding passes."""
+    A, Bm, C = realisation
+    M1 = C @ Bm
+    M2 = C @ (A @ Bm)
+    H2 = -(M2 + M2.T)
+    rho = jnp.sqrt(jnp.sum(A * A) / A.shape[0])
+    scale = jnp.maximum(jnp.max(jnp.abs(H2)), rho * jnp.max(jnp.abs(M1)))
+    scale = jnp.where(scale > 0, scale, 1.0)
+    return pas.positive_definite(H2 / scale, tol)
 
-    ``nu``: ``ω -> (ν(ω), verified)`` (:func:`reference_nu`, or a kind's certified fast
-    path: where ``verified`` is False the engine recomputes the point with the reference);
-    ``realisation``: ``(A, Bm, C)`` of the admittance; ``closed_forms``:
-    ``(poles, K0, lim s Y)``; ``omega``: the sweep's grid (ascending); ``grid``: the grid
-    verdict ``(index, ω at the min, passive)`` of the same point.
-    """
-    g_index, g_omega, g_passive = grid
+
+def _band(closed_forms, omega):
+    """``(ω_lo, ω_hi)`` of the module docstring."""
     w1, wW = omega[0], omega[-1]
     poles = jnp.abs(closed_forms[0])
     poles = jnp.where(poles > 0, poles, w1)
-    lo, hi = jnp.minimum(w1, jnp.min(poles)) / BAND_PAD, jnp.maximum(wW, jnp.max(poles)) * BAND_PAD
+    return jnp.minimum(w1, jnp.min(poles)) / BAND_PAD, jnp.maximum(wW, jnp.max(poles)) * BAND_PAD
 
+
+def exact_verdict(nu, realisation, closed_forms, omega, grid, tol=pas.DEFAULT_TOL):
+    """``(passivity_index, passivity_omega, passive, certified, verified)`` at a point whose
+    grid verdict is passive (module docstring, "Verdict").
+
+    ``nu``: ``ω (array) -> (ν, verified)`` (:func:`reference_nu`, or a kind's certified
+    fast path: where ``verified`` is False the engine recomputes the point with the
+    reference); ``realisation``: ``(A, Bm, C)``; ``closed_forms``: ``(poles, K0, lim s Y)``;
+    ``omega``: the sweep's grid (ascending); ``grid``: the grid stage's
+    ``(index_grid, ω, passive_grid, index, ω at the index)`` at the same point.
+    """
+    _, _, g_passive, r_index, r_omega = grid
+    lo, hi = _band(closed_forms, omega)
     s, rcond = popov_zeros(*realisation)
     b = jnp.abs(jnp.imag(s))
-    b = jnp.where(jnp.isfinite(b), jnp.clip(b, lo, hi), hi)
+    off_real = jnp.isfinite(b) & (b > REAL_ZERO_REL * jnp.abs(s))
+    b = jnp.where(off_real, jnp.clip(b, lo, hi), hi)
     b = jnp.sort(jnp.concatenate([jnp.stack([lo, hi]), b]))
     mids = jnp.sqrt(b[:-1] * b[1:])
     tests = jnp.concatenate([mids, jnp.stack([lo, hi])])
-    nt = tests.shape[0]
-    in_band = (mids >= w1) & (mids <= wW)
-
-    k = jnp.argmin(jnp.abs(omega - g_omega))
-    la = jnp.log(omega[jnp.maximum(k - 1, 0)])
-    ha = jnp.log(omega[jnp.minimum(k + 1, omega.shape[0] - 1)])
-    c_a, d_a = _golden_points(la, ha)
-    fill = jnp.concatenate([tests, jnp.exp(jnp.stack([c_a, d_a]))])
-    n_fill = -(-fill.shape[0] // 2)
-    fill = jnp.concatenate([fill, jnp.full(2 * n_fill - fill.shape[0], lo)])
-    f = jax.vmap(nu)  # called once per step of one loop: a single compiled copy of ν
-    g = 0.5 * (jnp.sqrt(5.0) - 1.0)
-
-    def second_bracket(buf):
-        i = jnp.argmin(jnp.where(in_band, buf[:nt - 2], jnp.inf))
-        lb = jnp.log(jnp.clip(b[i], w1, wW))
-        hb = jnp.maximum(lb, jnp.log(jnp.clip(b[i + 1], w1, wW)))
-        return lb, hb
-
-    # One loop: steps < n_fill evaluate the tests and the first bracket's start, two points
-    # a step; step n_fill starts the second bracket (the tested interval of lowest ν); then
-    # ``iters`` golden steps on both brackets at once.
-    def body(step, st):
-        buf, okb, A, B, C, D, FC, FD, ok = st
-        lb, hb = second_bracket(buf)
-        c_b, d_b = _golden_points(lb, hb)
-        left = FC < FD
-        A2, B2 = jnp.where(left, A, C), jnp.where(left, D, B)
-        X = jnp.where(left, B2 - g * (B2 - A2), A2 + g * (B2 - A2))
-        p1, p2 = step < n_fill, step == n_fill
-        pts = jnp.where(p1, jax.lax.dynamic_slice(fill, (2 * jnp.minimum(step, n_fill - 1),), (2,)),
-                        jnp.where(p2, jnp.exp(jnp.stack([c_b, d_b])), jnp.exp(X)))
-        v, okv = f(pts)
-        at = (2 * jnp.minimum(step, n_fill - 1),)
-        buf = jnp.where(p1, jax.lax.dynamic_update_slice(buf, v, at), buf)
-        okb = jnp.where(p1, jax.lax.dynamic_update_slice(okb, okv, at), okb)
-        # phase 2: start both brackets; phase 3: one golden step
-        init = (jnp.stack([la, lb]), jnp.stack([ha, hb]), jnp.stack([c_a, c_b]), jnp.stack([d_a, d_b]),
-                jnp.stack([buf[nt], v[0]]), jnp.stack([buf[nt + 1], v[1]]))
-        Cn, Dn = jnp.where(left, X, D), jnp.where(left, C, X)
-        FCn, FDn = jnp.where(left, v, FD), jnp.where(left, FC, v)
-        new = (A2, B2, Cn, Dn, FCn, FDn)
-        old = (A, B, C, D, FC, FD)
-        out = tuple(jnp.where(p2, i_, jnp.where(p1, o_, n_)) for i_, o_, n_ in zip(init, old, new))
-        ok = ok & jnp.where(p1, True, jnp.all(okv)) & jnp.where(p2, okb[nt] & okb[nt + 1], True)
-        return (buf, okb) + out + (ok,)
-
-    z2 = jnp.zeros(2)
-    st = (jnp.zeros(2 * n_fill), jnp.ones(2 * n_fill, bool), z2, z2, z2, z2, z2, z2, jnp.asarray(True))
-    buf, okb, A, B, C, D, FC, FD, ok = jax.lax.fori_loop(0, n_fill + 1 + iters, body, st)
-    t_nu, t_ok = buf[:nt], okb[:nt]
+    t_nu, t_ok = nu(tests)
     certified = (rcond > RCOND) & jnp.all(jnp.isfinite(t_nu))
-    passive = jnp.where(certified, g_passive & jnp.all(t_nu >= -tol), g_passive)
-    left = FC < FD
-    gmin, gw = jnp.where(left, FC, FD), jnp.exp(jnp.where(left, C, D))
-    cand = jnp.concatenate([jnp.stack([g_index]), gmin, jnp.where(in_band, t_nu[:-2], jnp.inf)])
-    where = jnp.concatenate([jnp.stack([g_omega]), gw, mids])
-    j = jnp.argmin(cand)
-    return cand[j], where[j], passive, certified, ok & jnp.all(t_ok)
+    t_nu = jnp.where(jnp.isfinite(t_nu), t_nu, 0.0)
+    band_tests = jnp.all(t_nu[-2:] >= -tol)  # ω_lo, ω_hi: valid whatever the zeros
+    passive = g_passive & tail_conditions(realisation, tol) & band_tests & (~certified | jnp.all(t_nu >= -tol))
+    in_band = (tests >= omega[0]) & (tests <= omega[-1])
+    cand = jnp.concatenate([jnp.stack([r_index]), jnp.where(in_band, t_nu, jnp.inf)])
+    where = jnp.concatenate([jnp.stack([r_omega]), tests])
+    j = jnp.argmin(cand)  # first of equal values: the grid stage's index wins a tie
+    return cand[j], where[j], passive, certified, jnp.all(t_ok)
+
+
+def skipped_verdict(grid):
+    """The exact stage's outputs where the grid verdict is not passive (NumPy, per point
+    arrays): a refinement could only remove passivity, so the grid's 0 is final and
+    certified; the index is the grid stage's refined one."""
+    _, _, g_passive, r_index, r_omega = grid
+    return [np.asarray(r_index), np.asarray(r_omega), np.zeros_like(np.asarray(g_passive)),
+            np.ones_like(np.asarray(g_passive))]
+
+
+# --------------------------------------------------------------------------- the index
+class IndexPlan(NamedTuple):
+    """The index's samples (static): ``samples`` (ascending, ⊇ the grid), ``grid`` the
+    positions of the grid points in it."""
+
+    samples: np.ndarray
+    grid: np.ndarray
+
+
+def index_plan(omega, density=SAMPLES_PER_DECADE) -> IndexPlan:
+    """The grid, each cell wider than ``1/density`` decade cut into equal log steps."""
+    omega = np.asarray(omega, float)
+    pts, where = [omega[:1]], [0]
+    for a, b in zip(omega[:-1], omega[1:]):
+        k = max(1, int(np.ceil(np.log10(b / a) * density - 1e-9)))
+        inner = np.exp(np.linspace(np.log(a), np.log(b), k + 1)[1:-1])
+        pts += [inner, np.array([b])]
+        where.append(where[-1] + len(inner) + 1)
+    return IndexPlan(np.concatenate(pts), np.asarray(where))
+
+
+def _local_minima(v):
+    """True at the samples no larger than their neighbours (ends: one neighbour)."""
+    left = jnp.concatenate([jnp.array([True]), v[1:] <= v[:-1]])
+    right = jnp.concatenate([v[:-1] <= v[1:], jnp.array([True])])
+    return left & right
+
+
+def refined_index(nu, plan: IndexPlan, values, iters=GOLDEN_ITERS, basins=INDEX_BASINS):
+    """``(index, ω at the index, verified)``: the least ν found over the band
+    ``[samples[0], samples[-1]]`` (module docstring, "Index"). ``values``: ν at the samples
+    (finite). Golden-section search on ``basins`` brackets at once, then a parabolic step."""
+    w_s = jnp.asarray(plan.samples)
+    x = jnp.log(w_s)
+    ns = x.shape[0]
+    v = values
+    cand = jnp.where(_local_minima(v), v, jnp.inf)
+    picks = []
+    for _ in range(basins):  # the lowest local minima, lowest first (first index on ties)
+        i = jnp.argmin(cand)
+        picks.append(i)
+        cand = cand.at[i].set(jnp.inf)
+    i = jnp.stack(picks)
+    ia, ib = jnp.maximum(i - 1, 0), jnp.minimum(i + 1, ns - 1)
+    A, B, FA, FB = x[ia], x[ib], v[ia], v[ib]
+    g = 0.5 * (jnp.sqrt(5.0) - 1.0)
+    C, D = B - g * (B - A), A + g * (B - A)
+    FCD, ok0 = nu(jnp.exp(jnp.concatenate([C, D])))
+    FC, FD = FCD[:basins], FCD[basins:]
+
+    def step(_, st):
+        A, B, C, D, FA, FB, FC, FD, ok = st
+        left = FC < FD  # the minimum is in [A, D]
+        A2, B2 = jnp.where(left, A, C), jnp.where(left, D, B)
+        FA2, FB2 = jnp.where(left, FA, FC), jnp.where(left, FD, FB)
+        X = jnp.where(left, B2 - g * (B2 - A2), A2 + g * (B2 - A2))
+        FX, okx = nu(jnp.exp(X))
+        Cn, Dn = jnp.where(left, X, D), jnp.where(left, C, X)
+        FCn, FDn = jnp.where(left, FX, FD), jnp.where(left, FC, FX)
+        return A2, B2, Cn, Dn, FA2, FB2, FCn, FDn, ok & jnp.all(okx)
+
+    A, B, C, D, FA, FB, FC, FD, ok = jax.lax.fori_loop(0, iters, step, (A, B, C, D, FA, FB, FC, FD, jnp.all(ok0)))
+    # one parabolic step through the best interior point and its neighbours, kept inside them
+    left = FC <= FD
+    x0, x1, x2 = jnp.where(left, A, C), jnp.where(left, C, D), jnp.where(left, D, B)
+    f0, f1, f2 = jnp.where(left, FA, FC), jnp.where(left, FC, FD), jnp.where(left, FD, FB)
+    num = (x1 - x0) ** 2 * (f1 - f2) - (x1 - x2) ** 2 * (f1 - f0)
+    den = (x1 - x0) * (f1 - f2) - (x1 - x2) * (f1 - f0)
+    xp = x1 - 0.5 * num / jnp.where(den != 0, den, 1.0)
+    xp = jnp.where((den != 0) & jnp.isfinite(xp), jnp.clip(xp, x0, x2), x1)
+    FP, okp = nu(jnp.exp(xp))
+    pts = jnp.concatenate([w_s, jnp.exp(jnp.concatenate([C, D, xp]))])
+    vals = jnp.concatenate([v, FC, FD, FP])
+    vals = jnp.where(jnp.isfinite(vals), vals, jnp.inf)
+    j = jnp.argmin(vals)  # the first of equal values: the samples (grid) first
+    return vals[j], pts[j], ok & jnp.all(okp)
