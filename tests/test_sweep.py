@@ -169,7 +169,7 @@ def test_stages_declared_lapack_free_have_no_lapack_call(kind):
     own stages) decides whether it is sharded over several host devices (batched LAPACK
     on several devices at once can deadlock, docs/notes.md): check it against the
     compiled program. The force controller, the tool's main case, must be LAPACK-free
-    in every stage but the exact passivity test (the eigenvalues of Φ's zeros)."""
+    in every stage (the exact test's zeros are NumPy's, in a host callback)."""
     plan = _plan_for(kind)
     for stage in plan.stages:
         calls = _lowered_lapack_calls(plan, stage)
@@ -178,7 +178,7 @@ def test_stages_declared_lapack_free_have_no_lapack_call(kind):
         else:
             assert calls, (kind, stage.name)  # the declaration is not needlessly conservative
     if kind == "force":
-        assert all(s.lapack_free for s in plan.stages if s.name != "passivity_exact")
+        assert all(s.lapack_free for s in plan.stages)
     assert plan.stage("closed_loop").lapack_free  # every kind has a pencil
 
 

@@ -844,7 +844,7 @@ def end_to_end(bench_dir=None, reduced=False, reps=2, parallel_peers=False, work
 
 # --------------------------------------------------------------------------- the bench
 def run_bench(reduced=False, scale=1, control_points=48, sections=None, startup_reps=None, e2e_reps=None,
-              parallel_peers=False, bench_dir=None):
+              parallel_peers=False, bench_dir=None, e2e_cases=None):
     """The bench's results (a JSON-able dict). ``sections``: a subset of :data:`SECTIONS`
     (default :data:`DEFAULT_SECTIONS`); ``reduced``: small sizes (CI), agreement not speed."""
     from .. import runtime
@@ -879,7 +879,8 @@ def run_bench(reduced=False, scale=1, control_points=48, sections=None, startup_
         timings["startup"] = time.perf_counter() - t0
     if "e2e" in sections:
         t0 = time.perf_counter()
-        res["end_to_end"] = end_to_end(bench_dir, reduced, e2e_reps or (1 if reduced else 2), parallel_peers)
+        res["end_to_end"] = end_to_end(bench_dir, reduced, e2e_reps or (1 if reduced else 2), parallel_peers,
+                                        cases=e2e_cases)
         agree.append(res["end_to_end"]["agree"])
         timings["e2e"] = time.perf_counter() - t0
     res["section_s"] = timings  # wall time of each section, compilation included

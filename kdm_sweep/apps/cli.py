@@ -53,6 +53,8 @@ def _parser():
     bn.add_argument("--reps", type=int, help="start-up runs per command (default 5; --reduced: 1)")
     bn.add_argument("--e2e-reps", type=int, help="kdm-sweep runs per end-to-end sweep, the fastest counts "
                     "(default 2: the first may compile; --reduced: 1)")
+    bn.add_argument("--cases", metavar="LIST",
+                    help="comma-separated end-to-end cases: w1_x16, w2_x16, w3_x8, n5 (default: all)")
     bn.add_argument("--parallel-peers", action="store_true",
                     help="run the end-to-end NumPy peers side by side, one thread each (a host with free cores)")
     bn.add_argument("--bench-dir", help="where the end-to-end sweep files and numpy_peer.py are "
@@ -81,12 +83,20 @@ def cmd_bench(args):
         sections = bench.DEFAULT_SECTIONS
     if args.end_to_end and "e2e" not in sections:
         sections = tuple(sections) + ("e2e",)
+    cases = None
+    if args.cases:
+        cases = tuple(c.strip() for c in args.cases.split(",") if c.strip())
+        known = [c[0] for c in bench.E2E_CASES]
+        bad = [c for c in cases if c not in known]
+        if bad or not cases:
+            raise InputError(f"--cases: unknown case {', '.join(bad) or '(none)'}; choose from {', '.join(known)}")
     if "e2e" in sections:
         peer = Path(args.bench_dir or bench.BENCH_DIR) / "numpy_peer.py"
         if not peer.exists():
             raise InputError(f"{peer}: no such file (the end-to-end bench runs from a checkout; --bench-dir)")
     res = bench.run_bench(reduced=args.reduced, scale=args.scale, sections=sections, startup_reps=args.reps,
-                          e2e_reps=args.e2e_reps, parallel_peers=args.parallel_peers, bench_dir=args.bench_dir)
+                          e2e_reps=args.e2e_reps, parallel_peers=args.parallel_peers, bench_dir=args.bench_dir,
+                          e2e_cases=cases)
     print(bench.to_json(res) if args.json else bench.format_bench(res))
     return EXIT_OK if res["agree"] else EXIT_FAIL
 

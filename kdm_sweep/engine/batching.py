@@ -30,7 +30,9 @@ __all__ = ["GridKernel", "SAFE_CHUNK", "FALLBACK_CALL", "chunk_bounds", "grid_si
 
 # Points per jit(vmap) call of a kernel with LAPACK calls: jaxlib's batched LAPACK kernels
 # split large batches over the XLA:CPU intra-op pool, and several running side by side
-# sporadically never finish (docs/notes.md). At 512 points per call that was never seen.
+# sporadically never finish (docs/notes.md). At 512 points per call, one call in flight at a
+# time, that was never seen; several 64-point calls in flight at once deadlocked the exact
+# stage of 16x W1 in-process (so such kernels run ``serial``).
 SAFE_CHUNK = 512
 # Points per call of a fallback (the reference path at a fast kernel's uncertified
 # points: W3 has 72 of 262,144 closed loops and no passivity point): one compiled shape
@@ -75,8 +77,9 @@ class GridKernel:
     """
 
     def __init__(self, kernel: Callable, sizes, fallback: Callable | None = None, shard: bool = True,
-                 programs: tuple | None = None):
+                 programs: tuple | None = None, serial: bool = False):
         self.sizes = tuple(int(n) for n in sizes)
+        self.serial = serial  # LAPACK calls: one call in flight at a time (see SAFE_CHUNK)
         ng = len(self.sizes)
 
         def at(point_kernel):
@@ -208,8 +211,12 @@ def eval_grid(gk: GridKernel, placed, start, stop, batch, keep=None):
         todo = todo[keep(todo)]
         if len(todo) == 0:
             todo = np.arange(start, start + 1)  # one call gives the output shapes
-    calls = [(idx, e, gk.dispatch(placed, idx)) for idx, e in padded_batches(todo, batch)]
-    parts = [[o[:e] for o in gk.collect(placed, idx, out)] for idx, e, out in calls]
+    if gk.serial:  # a kernel with LAPACK calls: never two calls in flight (XLA:CPU's batched LAPACK can deadlock)
+        parts = [[o[:e] for o in gk.collect(placed, idx, gk.dispatch(placed, idx))]
+                 for idx, e in padded_batches(todo, batch)]
+    else:
+        calls = [(idx, e, gk.dispatch(placed, idx)) for idx, e in padded_batches(todo, batch)]
+        parts = [[o[:e] for o in gk.collect(placed, idx, out)] for idx, e, out in calls]
     cols = [np.concatenate(col, axis=0) for col in zip(*parts)]
     if keep is None:
         return cols

@@ -136,7 +136,7 @@ class Plan:
             tag = self._program_tag if cache is not None else None
             self._jit[stage.name] = GridKernel(
                 stage.kernel, self.sizes(stage), stage.fallback, shard=stage.lapack_free,
-                programs=None if not tag else (cache, f"{tag} {stage.name}"))
+                programs=None if not tag else (cache, f"{tag} {stage.name}"), serial=not stage.lapack_free)
         return self._jit[stage.name]
 
     def bounds(self, stage: st.Stage):

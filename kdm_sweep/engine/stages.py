@@ -55,7 +55,7 @@ CHUNK_FACTOR = {"kinematics": 8, "conditions": 32, "prop2": 8, "passivity": 4, "
 CALL_POINTS = {"closed_loop": 2048}
 # A gated stage (the exact verdict: only where the grid says passive, ~6 % of W1's
 # points) runs chunks this many times longer, in calls of GATED_CALL points, so that its
-# calls are full and few (GATED_CALL <= SAFE_CHUNK: it may have LAPACK calls).
+# calls are full and few (GATED_CALL <= SAFE_CHUNK: it may have LAPACK calls, then one at a time).
 GATED_FACTOR, GATED_CALL = 8, 64
 
 
@@ -240,7 +240,8 @@ def passivity_exact(cfg, omega) -> Stage:
         "passivity_exact", ("config", "gains", "selection"),
         lambda kin, g, S, grid: ctrl.passivity_exact(point(kin.J, kin.M, g, S), om, grid),
         fallback=lambda kin, g, S, grid: ctrl.passivity_exact(point(kin.J, kin.M, g, S), om, grid, fast=False)[:4],
-        defined_only=True, prior="passivity", gate=2, skipped=exact.skipped_verdict, variables=(
+        lapack_free=ctrl.lapack_free("passivity", cfg.n), defined_only=True, prior="passivity", gate=2,
+        skipped=exact.skipped_verdict, variables=(
             VariableSpec("passivity_index", 0, attrs={"long_name": "inf of nu over [omega_1, omega_W], refined"},
                          masked=True),
             VariableSpec("passivity_omega", 1, attrs={"long_name": "omega at the inf", "units": "rad/s"},

@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from ..numerics import smallmat
+
 __all__ = ["robot_admittance", "pi_compensator", "quadratic_poles", "pi_realisation"]
 
 
@@ -43,7 +45,8 @@ def pi_realisation(M, Bq, Ki, E, Bu, Bz, L):
     states). Each kind states its ``Bq, E, Bu, Bz, L`` (e.g. ``force`` (32): ``B, 0,
     Jᵀ + Kp Jᵀ S, Jᵀ S, J``); tests check ``C (sI - A)⁻¹ Bm`` against the kind's ``Y(s)``."""
     n = M.shape[0]
-    Minv = jnp.linalg.inv(M)
+    Linv = smallmat.lower_inverse(smallmat.cholesky(M))  # M = L Lᵀ (SPD): no LAPACK in the kernels
+    Minv = Linv.T @ Linv
     A = jnp.block([[-Minv @ Bq, Minv @ Ki], [-E, jnp.zeros((n, n), M.dtype)]])
     Bm = jnp.concatenate([Minv @ Bu, Bz], axis=0)
     C = jnp.concatenate([L, jnp.zeros_like(L)], axis=1)

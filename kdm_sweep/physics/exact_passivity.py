@@ -68,35 +68,66 @@ REAL_ZERO_REL = 1e-8  # a zero with |Im s| <= this |s| is on the real axis (no b
 
 def range_basis(C, Bm, rtol=1e-10):
     """``(Q, keep)``: eigenvectors ``Q`` (m x m) of ``Ĉ Ĉᵀ + B̂ᵀ B̂`` (each scaled to max 1);
-    the columns with ``keep`` span ``col C + col Bmᵀ ⊇ col H(ω)``."""
-    Cn = C / jnp.maximum(jnp.max(jnp.abs(C)), jnp.finfo(C.dtype).tiny)
-    Bn = Bm / jnp.maximum(jnp.max(jnp.abs(Bm)), jnp.finfo(Bm.dtype).tiny)
-    g, Q = jnp.linalg.eigh(Cn @ Cn.T + Bn.T @ Bn)
-    return Q, g > rtol * g[-1]
+    the columns with ``keep`` span ``col C + col Bmᵀ ⊇ col H(ω)``. NumPy, stacked over
+    leading axes."""
+    tiny = np.finfo(float).tiny
+    Cn = C / np.maximum(np.abs(C).max(axis=(-2, -1), keepdims=True), tiny)
+    Bn = Bm / np.maximum(np.abs(Bm).max(axis=(-2, -1), keepdims=True), tiny)
+    g, Q = np.linalg.eigh(Cn @ _T(Cn) + _T(Bn) @ Bn)
+    return Q, g > rtol * g[..., -1:]
+
+
+def _T(X):
+    return np.swapaxes(X, -1, -2)
+
+
+def _zeros_numpy(A, Bm, C):
+    """:func:`popov_zeros` in NumPy on stacks of realisations (leading axes)."""
+    A, Bm, C = (np.asarray(x, float) for x in (A, Bm, C))
+    N = A.shape[-1]
+    Q, keep = range_basis(C, Bm)
+    Qk = Q * keep[..., None, :]
+    Bbar = np.concatenate([Bm @ Qk, -_T(C) @ Qk], axis=-2)  # 2N x m
+    Cbar = np.concatenate([_T(Qk) @ C, _T(Qk) @ _T(Bm)], axis=-1)  # m x 2N
+    rho = np.maximum(np.sqrt(np.sum(A * A, axis=(-2, -1)) / N), 1e-6)
+    sigma = (rho * SIGMA_DIRECTION)[..., None, None]
+    eye = np.eye(N)
+    F1, F2 = np.linalg.inv(sigma * eye - A), np.linalg.inv(sigma * eye + _T(A))
+    Z = np.zeros(F1.shape, complex)
+    F = np.concatenate([np.concatenate([F1, Z], -1), np.concatenate([Z, F2], -1)], -2)
+    D0 = Cbar @ F @ Bbar
+    pad = np.maximum(np.abs(D0).max(axis=(-2, -1)), np.finfo(float).tiny)
+    Dh = D0 + np.where(keep, 0.0, pad[..., None])[..., None, :] * np.eye(D0.shape[-1])
+    sv = np.linalg.svd(Dh, compute_uv=False)
+    rcond = sv[..., -1] / np.maximum(sv[..., 0], np.finfo(float).tiny)
+    with np.errstate(all="ignore"):
+        p = np.linalg.eigvals(-F + F @ Bbar @ np.linalg.solve(Dh, Cbar @ F))
+        s = np.where(p == 0, np.inf + 0j, sigma[..., 0] + 1.0 / np.where(p == 0, 1.0, p))
+    return s.astype(complex), rcond.astype(float)
+
+
+def _zeros_host(A, Bm, C):
+    """The callback: a realisation that is not finite (a fault upstream) gives NaN zeros."""
+    A, Bm, C = (np.asarray(x) for x in (A, Bm, C))
+    good = np.isfinite(A).all(axis=(-2, -1)) & np.isfinite(Bm).all(axis=(-2, -1)) & np.isfinite(C).all(axis=(-2, -1))
+    safe = lambda X: np.where(good[..., None, None], X, 0.0)  # noqa: E731
+    A0 = np.where(good[..., None, None], A, -np.eye(A.shape[-1]))
+    s, rcond = _zeros_numpy(A0, safe(Bm), safe(C))
+    return np.where(good[..., None], s, np.nan + 0j), np.where(good, rcond, 0.0)
 
 
 def popov_zeros(A, Bm, C):
     """``(s, rcond)``: the finite and infinite zeros of ``Φ_R`` (4n complex values, ``inf``
-    for ``s = ∞``) and the reciprocal condition of ``D̂ = Φ_R(σ)`` (module docstring)."""
-    N = A.shape[0]
-    Q, keep = range_basis(C, Bm)
-    Qk = Q * keep[None, :]
-    Bbar = jnp.concatenate([Bm @ Qk, -C.T @ Qk], axis=0)  # 2N x m
-    Cbar = jnp.concatenate([Qk.T @ C, Qk.T @ Bm.T], axis=1)  # m x 2N
-    rho = jnp.maximum(jnp.sqrt(jnp.sum(A * A) / N), 1e-6)
-    sigma = rho * SIGMA_DIRECTION
-    eye = jnp.eye(N, dtype=complex)
-    F1, F2 = jnp.linalg.inv(sigma * eye - A), jnp.linalg.inv(sigma * eye + A.T)
-    Z = jnp.zeros((N, N), complex)
-    F = jnp.block([[F1, Z], [Z, F2]])
-    D0 = Cbar @ F @ Bbar
-    pad = jnp.maximum(jnp.max(jnp.abs(D0)), jnp.finfo(A.dtype).tiny)
-    Dh = D0 + jnp.diag(jnp.where(keep, 0.0, pad))
-    sv = jnp.linalg.svd(Dh, compute_uv=False)
-    rcond = sv[-1] / jnp.maximum(sv[0], jnp.finfo(A.dtype).tiny)
-    p = jnp.linalg.eigvals(-F + F @ Bbar @ jnp.linalg.solve(Dh, Cbar @ F))
-    s = jnp.where(p == 0, jnp.inf + 0j, sigma + 1.0 / jnp.where(p == 0, 1.0, p))
-    return s, rcond
+    for ``s = ∞``) and the reciprocal condition of ``D̂ = Φ_R(σ)`` (module docstring).
+
+    The eigenvalues (and the few small factorisations before them) are NumPy's LAPACK,
+    called from the compiled kernel through ``jax.pure_callback`` on the host: XLA:CPU's
+    own batched LAPACK kernels deadlock sporadically when several calls are in flight
+    (docs/notes.md), NumPy's run one matrix at a time. The stage runs only where the grid
+    verdict is passive (a few % of the points), so the host call costs little."""
+    N = A.shape[-1]
+    out = (jax.ShapeDtypeStruct((2 * N,), jnp.complex128), jax.ShapeDtypeStruct((), jnp.float64))
+    return jax.pure_callback(_zeros_host, out, A, Bm, C, vmap_method="broadcast_all")
 
 
 def reference_nu(Y_of_s):

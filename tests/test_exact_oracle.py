@@ -1,0 +1,534 @@
+"""``passive``, ``passivity_index`` and ``passivity_omega`` of every controller kind against an
+independent plain-NumPy oracle of Property 1 (SPEC §4; the exact-passivity and
+exact-everywhere issues).
+
+The oracle (below, in this file) knows nothing of the kernels under test: it writes each
+kind's output admittance from the paper / docs/derivations.md as ``Y(s) = J Q(s)⁻¹ P(s)``
+with the matrix polynomials
+
+    force            (32)  Q = s(Ms + B),                P = s(Jᵀ + Kp JᵀS) + Ki JᵀS
+    joint_torque     (20)  Q = s(Ms + B),                Y = Q⁻¹ (K's + Ki)         (n × n, no J)
+    velocity         (16)  Q = Ms² + (B + Kp)s + Ki,     P = s Jᵀ
+    damping_force    (38)  Q = s(Ms + B) + (K's + Ki)𝒫,  P = (K's + Ki) Jᵀ,  𝒫 = Jᵀ𝒟J̃
+                           (40) 𝒫 = Jᵀ D J,  (43) 𝒫 = d̃ JᵀSJ
+    damping_velocity (47)  Q = Ms² + (B + Kp)s + Ki,     P = s Jᵀ + (Kp s + Ki) W,  W = J̃⁻¹𝒟₋₁
+                           (48) + (50) W = a Kp⁻¹ Jᵀ,  "selection" W = a (SJ)⁺
+
+(K' = I + Kp), evaluates ``H(ω) = Y(jω) + Y(jω)ᴴ`` in the orthonormal basis [range J, its
+complement] (same eigenvalues), where it is ``[[R Hx Rᵀ, R Q⁻¹Σ], [(R Q⁻¹Σ)ᴴ, 0]]`` with
+``J = U R``, ``P = Π Jᵀ + Σ Nᵀ`` and ``Hx = Q⁻¹Π + ΠᴴQ⁻ᴴ = Q⁻¹ (ΠQᴴ + QΠᴴ) Q⁻ᴴ``; the middle
+factor is a matrix polynomial in ω whose coefficients are formed once, so the exact
+cancellations of the Hermitian part (at ω → 0 next to the PI pole, at ω → ∞ next to the
+first Markov parameter) happen in the coefficients and not between large numbers: ν stays
+accurate to rounding over 1e-8 … 1e10 rad/s. ν is sampled on a dense log grid over that
+range and, for the index, over the sweep's band [ω_1, ω_W]; every local minimum of the
+samples that could matter is polished with ``scipy.optimize.minimize_scalar`` (bounded, in
+log10 ω). Poles (Re < 0 except s = 0) and the residue at s = 0 (Hermitian PSD) are checked
+in closed form. J is the closed form of tests/helpers.py, M the robot model's
+(``kdm_sweep.robots.MC2E``, tested against Pinocchio elsewhere).
+
+CI subset (unmarked): one coarse-grid sweep per kind/variant (8 ω points, so most of the
+evidence lies off the grid), with the reproducers and the basin case embedded in their
+axes, plus the reproducers on moved grids. ``slow``: >= 2,000 defined points per
+kind/variant, 22,001 oracle frequencies.
+"""
+
+from __future__ import annotations
+
+import functools
+import itertools
+import math
+from dataclasses import dataclass, field
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.optimize import minimize_scalar
+
+import kdm_sweep
+from kdm_sweep.robots import MC2E
+
+from helpers import mc2e_J, reduction
+
+JOINTS = ("theta1", "theta2", "d4")
+N = len(JOINTS)
+IDENTITY = "fx,fy,fz,mx,my,mz"
+THETA3 = 0.0
+
+TOL = 1e-9  # Property 1 tolerance on the normalised ν (SPEC §4)
+INDEX_ATOL = 1e-8  # passivity_index: the infimum over the band to 1e-8
+AMBIGUOUS = 1e-8  # verdicts with |inf ν + TOL| <= this are rounding-ambiguous and not compared
+MAX_AMBIGUOUS_FRACTION = 0.01
+RANK_TOL = 1e-9  # Assumption 1: σ_min/σ_max > 1e-9 (SPEC §6)
+
+OMEGA_LO, OMEGA_HI = 1e-8, 1e10  # the oracle's whole-axis grid (rad/s)
+REFINE_MARGIN = 1e-3  # local minima of the samples within this of the best one are polished
+MAX_REFINE = 8  # ... at most this many per point and interval
+
+REPRO_POINT = dict(theta1=-0.5, theta2=-0.4, d4=0.08, kp=0.6, b=50.0)
+REPRO_DV_KI = 1157.1285523018867  # damping_velocity, (48) + (50), a = 0.01: ν < 0 above ~6.6e3 rad/s
+REPRO_DF_KI = 126.79372075471699  # damping_force, (40), D = 100 I: ν < 0 above ~2.2e4 rad/s
+BASIN_POINT = dict(theta1=0.2, theta2=-0.4, d4=0.08, kp=0.6, ki=56.603716981132074, b=50.0)
+BASIN_SELECTION = "fx,fz,mz"
+
+
+# =============================================================== variants and sweep files
+@dataclass(frozen=True)
+class Variant:
+    """A controller kind and its [controller] options (README, "Sweep files")."""
+
+    id: str
+    kind: str
+    options: tuple = ()  # ((key, value), ...) for the [controller] table
+
+    @property
+    def opt(self) -> dict:
+        return dict(self.options)
+
+
+VARIANTS = {
+    "force": Variant("force", "force"),
+    "joint_torque": Variant("joint_torque", "joint_torque"),
+    "velocity": Variant("velocity", "velocity"),
+    "damping_force_eq40": Variant("damping_force_eq40", "damping_force",
+                                  (("dissipation", "eq40"), ("damper", 100.0))),
+    "damping_force_eq43": Variant("damping_force_eq43", "damping_force",
+                                  (("dissipation", "eq43"), ("damper_reduced", 60.0))),
+    "damping_velocity_eq48": Variant("damping_velocity_eq48", "damping_velocity",
+                                     (("inverse_damping", "eq48"), ("a", 0.01))),
+    "damping_velocity_selection": Variant("damping_velocity_selection", "damping_velocity",
+                                          (("inverse_damping", "selection"), ("a", 0.02))),
+}
+# the slow sweeps use a non-scalar D for (40)
+SLOW_VARIANTS = dict(VARIANTS, damping_force_eq40=Variant(
+    "damping_force_eq40", "damping_force", (("dissipation", "eq40"), ("damper", (100.0, 80.0, 120.0, 5.0, 4.0, 6.0)))))
+
+
+def _toml_value(v) -> str:
+    if isinstance(v, str):
+        return f'"{v}"'
+    if isinstance(v, (tuple, list)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    return repr(float(v))
+
+
+def sweep_text(variant: Variant, axes: dict, omega: tuple, selection="all", name="exact-oracle") -> str:
+    """A sweep file (SPEC §7) of the mc2e robot, θ3 frozen, tip / base, no closed loop."""
+    lines = ["schema = 1", f'name = "{name}"', "", "[robot]", 'model = "mc2e"',
+             'joints = ["theta1", "theta2", "d4"]', f"frozen = {{ theta3 = {THETA3!r} }}", "",
+             "[expression]", 'point = "tip"', 'frame = "base"', "", "[controller]", f'kind = "{variant.kind}"']
+    lines += [f"{k} = {_toml_value(v)}" for k, v in variant.options]
+    lines += ["", "[axes]"]
+    lines += [f"{k} = {_toml_value(list(axes[k]))}" for k in (*JOINTS, "kp", "ki", "b")]
+    sel = '"all"' if selection == "all" else "[" + ", ".join(
+        "[" + ", ".join(f'"{c}"' for c in lab.split(",")) + "]" for lab in selection) + "]"
+    start, stop, num = omega
+    lines += ["", "[selection]", f"components = {sel}", "", "[frequency]",
+              f'omega = {{ start = {start!r}, stop = {stop!r}, num = {int(num)}, spacing = "log" }}', ""]
+    return "\n".join(lines)
+
+
+@functools.lru_cache(maxsize=None)
+def run_sweep(text: str):
+    """kdm_sweep.run once per sweep text in this test session (each compiles its kernels)."""
+    return kdm_sweep.run(text)
+
+
+# =============================================================== the oracle
+@functools.lru_cache(maxsize=None)
+def _inertia_fn():
+    robot = MC2E(active=JOINTS, frozen=(("theta3", THETA3),))
+    return jax.jit(jax.vmap(robot.inertia))
+
+
+def inertia(qs: np.ndarray) -> np.ndarray:
+    """M(q) (n × n) of the robot model for each row q = (θ1, θ2, d4), exactly symmetric."""
+    M = np.asarray(_inertia_fn()(jnp.asarray(qs, dtype=jnp.float64)), dtype=float)
+    return 0.5 * (M + np.swapaxes(M, -1, -2))
+
+
+def jacobian(q) -> np.ndarray:
+    """J (6 × 3) at the tip, base axes, θ3 frozen: the closed form of tests/helpers.py."""
+    t1, t2, d4 = q
+    return mc2e_J((t1, t2, THETA3, d4), "tip", "base", JOINTS)
+
+
+@dataclass
+class Coeffs:
+    """One point's polynomial data (see the module docstring)."""
+
+    Q: tuple  # Q0, Q1, Q2 (n × n)
+    Pi: tuple  # Π0, Π1 (n × n)
+    Sig: tuple | None  # Σ0, Σ1 (n × (6 − n)), None where P = Π Jᵀ (structured)
+    R: np.ndarray  # J = U R (n × n); the identity for joint_torque
+    null: bool  # H has the zero (6 − n) block (every kind but joint_torque)
+    pole_at_zero: bool
+    residue: np.ndarray | None  # the residue of Y at s = 0, in the basis [U, N]
+    D: tuple = field(default=())  # D_m of C(ω) = Σ_m D_m (jω)^m, m = 0..3
+
+    def key(self) -> bytes:
+        parts = [*self.Q, *self.Pi, *(self.Sig or ()), self.R]
+        if self.residue is not None:
+            parts.append(self.residue)
+        return b"|".join(np.ascontiguousarray(x).tobytes() for x in parts) + bytes([self.null, self.pole_at_zero])
+
+
+def _hermitian_coeffs(Pi, Q):
+    """D_m with ΠQᴴ + QΠᴴ = Σ_m D_m (jω)^m at s = jω: D_m = Σ_{k+l=m} (−1)^l (Π_k Q_lᵀ + Q_k Π_lᵀ),
+    symmetric for even m, antisymmetric for odd m (the exact parity is imposed)."""
+    n = Q[0].shape[0]
+    Pik = list(Pi) + [np.zeros((n, n))] * (3 - len(Pi))
+    Qk = list(Q) + [np.zeros((n, n))] * (4 - len(Q))
+    out = []
+    for m in range(4):
+        Dm = np.zeros((n, n))
+        for k in range(m + 1):
+            l = m - k
+            if k < len(Pik) and l < len(Qk):
+                Dm = Dm + (-1) ** l * (Pik[k] @ Qk[l].T)
+            if l < len(Pik) and k < len(Qk):
+                Dm = Dm + (-1) ** l * (Qk[k] @ Pik[l].T)
+        Dm = 0.5 * (Dm + Dm.T) if m % 2 == 0 else 0.5 * (Dm - Dm.T)
+        out.append(Dm)
+    return tuple(out)
+
+
+def coefficients(variant: Variant, J, M, kp, ki, b, label) -> Coeffs:
+    """The paper's admittance of one point as Y = J Q⁻¹ P, projected on [range J, complement]."""
+    n = M.shape[0]
+    I = np.eye(n)
+    Kp, Ki, B = kp * I, ki * I, b * I
+    Kq = I + Kp  # K' = I + Kp
+    Rsel = reduction(label)
+    S = Rsel.T @ Rsel
+    identity = label == IDENTITY
+    Uf, Rf = np.linalg.qr(J, mode="complete")
+    U, Nn, R = Uf[:, :n], Uf[:, n:], Rf[:n]
+    Rinv_T = np.linalg.inv(R).T
+
+    def proj(X, exact=None):
+        """(Π-part, Σ-part) of an n × 6 matrix X = Π Jᵀ + Σ Nᵀ; ``exact`` gives the Π-part
+        of X = (exact) Jᵀ in closed form (then the Σ-part is exactly 0)."""
+        if exact is not None:
+            return exact, np.zeros((n, 6 - n))
+        return X @ U @ Rinv_T, X @ Nn
+
+    zero = np.zeros((n, n))
+    kind, opt = variant.kind, variant.opt
+    Sig = None
+    if kind == "joint_torque":  # (20): Y_τ = (Ms + B)⁻¹ (K' + Ki/s)
+        Q = (zero, B, M)
+        Pi = (Ki, Kq)
+        coeffs = Coeffs(Q, Pi, None, I, null=False, pole_at_zero=True, residue=np.linalg.solve(B, Ki))
+        coeffs.D = _hermitian_coeffs(Pi, Q)
+        return coeffs
+    if kind == "force":  # (32): Y_w = J (Ms + B)⁻¹ [Jᵀ + (Kp + Ki/s) Jᵀ S]
+        piS, sigS = proj(J.T @ S, exact=I if identity else None)
+        Q = (zero, B, M)
+        Pi = (Ki @ piS, I + Kp @ piS)
+        Sig = None if identity else (Ki @ sigS, Kp @ sigS)
+    elif kind == "velocity":  # (16), (18): Y_v = J (Ms + B + Kp + Ki/s)⁻¹ Jᵀ
+        Q = (Ki, B + Kp, M)
+        Pi = (zero, I)
+    elif kind == "damping_force":  # (38): Y_D = J [I + Y_τ Jᵀ𝒟J̃]⁻¹ Y_τ Jᵀ
+        if opt["dissipation"] == "eq40":  # 𝒟 = D J J̃⁻¹: Jᵀ𝒟J̃ = Jᵀ D J (41)
+            D = np.diag(np.broadcast_to(np.asarray(opt["damper"], dtype=float), (6,)))
+            Pd = J.T @ D @ J
+        else:  # (43) 𝒟 = Rᵀ D̃, D̃ = d̃ I: Jᵀ𝒟J̃ = d̃ Jᵀ S J (44)
+            Pd = opt["damper_reduced"] * (J.T @ S @ J)
+        Pd = 0.5 * (Pd + Pd.T)
+        Q = (Ki @ Pd, B + Kq @ Pd, M)
+        Pi = (Ki, Kq)
+    elif kind == "damping_velocity":  # (47): Y = J Y_q̇ [Jᵀ + C J̃⁻¹ 𝒟₋₁]
+        a = opt["a"]
+        if opt["inverse_damping"] == "eq48":  # 𝒟₋₁ = J̃ A Jᵀ, A = a Kp⁻¹ (50): W = A Jᵀ
+            piW, sigW = proj(None, exact=a * np.linalg.inv(Kp))
+        elif identity:  # "selection", S = I: W = a J⁺ = a (JᵀJ)⁻¹ Jᵀ
+            piW, sigW = proj(None, exact=a * np.linalg.inv(R.T @ R))
+        else:  # "selection": 𝒟₋₁ = a R, W = a J̃⁻¹ R = a (SJ)⁺
+            piW, sigW = proj(a * np.linalg.solve(Rsel @ J, Rsel))
+        Q = (Ki, B + Kp, M)
+        Pi = (Ki @ piW, I + Kp @ piW)
+        if not (opt["inverse_damping"] == "eq48" or identity):
+            Sig = (Ki @ sigW, Kp @ sigW)
+    else:  # pragma: no cover
+        raise ValueError(kind)
+    residue = None
+    if kind == "force":  # Res_{s=0} Y = J B⁻¹ Ki Jᵀ S, in the basis [U, N]
+        K0 = np.zeros((6, 6))
+        K0[:n, :n] = R @ np.linalg.solve(B, Pi[0]) @ R.T
+        if Sig is not None:
+            K0[:n, n:] = R @ np.linalg.solve(B, Sig[0])
+        residue = K0
+    coeffs = Coeffs(Q, Pi, Sig, R, null=True, pole_at_zero=kind == "force", residue=residue)
+    coeffs.D = _hermitian_coeffs(Pi, Q)
+    return coeffs
+
+
+def poles_ok(c: Coeffs) -> bool:
+    """Every finite pole of Y other than s = 0 has Re < 0 (roots of det Q, s = 0 removed)."""
+    Q0, Q1, Q2 = c.Q
+    n = Q0.shape[0]
+    if c.pole_at_zero:  # Q = s (Q2 s + Q1)
+        lam = np.linalg.eigvals(-np.linalg.solve(Q2, Q1))
+    else:
+        comp = np.block([[np.zeros((n, n)), np.eye(n)], [-np.linalg.solve(Q2, Q0), -np.linalg.solve(Q2, Q1)]])
+        lam = np.linalg.eigvals(comp)
+    return bool(np.all(lam.real < 0))
+
+
+def residue_ok(c: Coeffs) -> bool:
+    """The residue at s = 0 (where there is a pole) is Hermitian PSD, to TOL relative."""
+    K = c.residue
+    if K is None:
+        return True
+    scale = np.linalg.norm(K, 2)
+    if np.linalg.norm(K - K.T, 2) > TOL * scale:
+        return False
+    return bool(np.linalg.eigvalsh(0.5 * (K + K.T))[0] >= -TOL * scale)
+
+
+class Oracle:
+    """The points of a sweep with their polynomial data, stacked for batched evaluation."""
+
+    def __init__(self, coeffs: list[Coeffs]):
+        self.coeffs = coeffs
+        self.P = len(coeffs)
+        stack = lambda f: np.stack([f(c) for c in coeffs]) if coeffs else None  # noqa: E731
+        self.Q = [stack(lambda c, k=k: c.Q[k]) for k in range(3)]
+        self.D = [stack(lambda c, m=m: c.D[m]) for m in range(4)]
+        self.R = stack(lambda c: c.R)
+        self.null = np.array([c.null for c in coeffs])
+        self.structured = np.array([c.Sig is None for c in coeffs])
+        n = coeffs[0].Q[0].shape[0]
+        z = np.zeros((n, 6 - n))
+        self.Sig = [stack(lambda c, k=k: c.Sig[k] if c.Sig is not None else z) for k in range(2)]
+
+    def objective(self, idx, w):
+        """f(ω) for the points idx (P') at frequencies w (P', W): ν where H has off-diagonal
+        blocks; μ = λ_min/max|λ| of R Hx Rᵀ where H = diag(R Hx Rᵀ, 0) (then ν = min(μ, 0))."""
+        idx = np.asarray(idx)
+        w = np.asarray(w, dtype=float)
+        out = np.empty(w.shape)
+        chunk = max(1, 200_000 // max(1, w.shape[1]))
+        for lo in range(0, len(idx), chunk):
+            sl = slice(lo, lo + chunk)
+            out[sl] = self._objective(idx[sl], w[sl])
+        return out
+
+    def _objective(self, idx, w):
+        s = 1j * w[..., None, None]
+        g = lambda X: X[idx][:, None]  # noqa: E731
+        Qs = g(self.Q[0]) + s * (g(self.Q[1]) + s * g(self.Q[2]))
+        F = np.linalg.inv(Qs)
+        C = g(self.D[0]) + s * (g(self.D[1]) + s * (g(self.D[2]) + s * g(self.D[3])))
+        Hx = F @ C @ np.conj(np.swapaxes(F, -1, -2))
+        R = g(self.R)
+        A = R @ Hx @ np.swapaxes(R, -1, -2)
+        A = 0.5 * (A + np.conj(np.swapaxes(A, -1, -2)))
+        res = np.empty(w.shape)
+        st = self.structured[idx]
+        if st.any():
+            lam = np.linalg.eigvalsh(A[st])
+            scale = np.maximum(np.abs(lam[..., 0]), np.abs(lam[..., -1]))
+            res[st] = np.where(scale > 0, lam[..., 0] / np.where(scale > 0, scale, 1.0), 0.0)
+        if (~st).any():
+            u = ~st
+            n = A.shape[-1]
+            Sig = g(self.Sig[0])[u] + s[u] * g(self.Sig[1])[u]
+            Bm = R[u] @ F[u] @ Sig
+            H = np.zeros(A[u].shape[:-2] + (6, 6), dtype=complex)
+            H[..., :n, :n] = A[u]
+            H[..., :n, n:] = Bm
+            H[..., n:, :n] = np.conj(np.swapaxes(Bm, -1, -2))
+            lam = np.linalg.eigvalsh(H)
+            scale = np.maximum(np.abs(lam[..., 0]), np.abs(lam[..., -1]))
+            res[u] = np.where(scale > 0, lam[..., 0] / np.where(scale > 0, scale, 1.0), 0.0)
+        return res
+
+    def nu(self, idx, w):
+        """ν(ω) = λ_min(H)/max|λ(H)| (SPEC §4)."""
+        f = self.objective(idx, w)
+        return np.where(self.null[np.asarray(idx)][:, None], np.minimum(f, 0.0), f)
+
+    def _nu_scalar(self, i):
+        return lambda x: float(self.objective([i], np.array([[10.0 ** x]]))[0, 0])
+
+    def infimum(self, idx, grid, lo, hi, skip_below=None):
+        """inf of f over [lo, hi] per point: samples on ``grid`` (sorted, inside [lo, hi]),
+        then minimize_scalar (bounded, in log10 ω) around the local minima of the samples
+        that lie within REFINE_MARGIN of the best. Returns (inf f, argmin ω).
+        ``skip_below``: no polishing where the best sample is already below it."""
+        idx = np.asarray(idx)
+        grid = np.asarray(grid, dtype=float)
+        f = self.objective(idx, np.broadcast_to(grid, (len(idx), len(grid))))
+        x = np.log10(grid)
+        best = f.min(axis=1)
+        where = grid[f.argmin(axis=1)]
+        for p, i in enumerate(idx):
+            fp = f[p]
+            if best[p] <= -1.0 + 1e-15 or (skip_below is not None and best[p] < skip_below):
+                continue  # ν >= −1: nothing lower to find; or the verdict is already decided
+            if self.null[i] and best[p] > REFINE_MARGIN:
+                continue  # μ well above 0 at every sample: ν = min(μ, 0) = 0 on the whole interval
+            left = np.r_[np.inf, fp[:-1]]
+            right = np.r_[fp[1:], np.inf]
+            cand = np.flatnonzero((fp <= left) & (fp <= right) & (fp <= best[p] + REFINE_MARGIN))
+            cand = cand[np.argsort(fp[cand], kind="stable")][:MAX_REFINE]
+            fun = self._nu_scalar(i)
+            for k in cand:
+                a, b = x[max(k - 1, 0)], x[min(k + 1, len(x) - 1)]
+                if b <= a:
+                    continue
+                r = minimize_scalar(fun, bounds=(a, b), method="bounded", options={"xatol": 1e-10, "maxiter": 200})
+                if r.fun < best[p]:
+                    best[p], where[p] = r.fun, 10.0 ** r.x
+        return best, where
+
+
+def log_grid(lo, hi, per_decade):
+    num = max(int(round(per_decade * math.log10(hi / lo))) + 1, 3)
+    g = np.logspace(math.log10(lo), math.log10(hi), num)
+    g[0], g[-1] = lo, hi
+    return g
+
+
+@dataclass
+class OracleResult:
+    defined: np.ndarray  # Assumption 1 holds (ν defined)
+    passive: np.ndarray  # Property 1 verdict (float, NaN where undefined)
+    inf_all: np.ndarray  # inf ν over (0, ∞) (an upper bound where the verdict was already clear)
+    index: np.ndarray  # inf ν over [ω_1, ω_W]
+    where: np.ndarray  # its argmin
+    poles: np.ndarray
+    residue: np.ndarray
+    oracle: Oracle
+    flat: np.ndarray  # position of each defined point in the flattened sweep arrays
+    which: np.ndarray  # the oracle's (deduplicated) point of each of them
+
+
+def assumption1(J, label):
+    def ok(X):
+        sv = np.linalg.svd(X, compute_uv=False)
+        return sv[-1] > RANK_TOL * sv[0]
+    Rsel = reduction(label)
+    return ok(J) and ok(Rsel @ J)
+
+
+DIMS = (*JOINTS, "kp", "ki", "b", "selection")
+ALL_LABELS = tuple(",".join(c) for c in itertools.combinations(("fx", "fy", "fz", "mx", "my", "mz"), N)) + (IDENTITY,)
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """A sweep file and what the oracle needs of it."""
+
+    variant: Variant
+    axes: tuple  # ((name, (values...)), ...) for JOINTS, kp, ki, b
+    omega: tuple  # (start, stop, num), log spacing
+    labels: tuple  # the selections (ALL_LABELS for "all")
+    per_decade: float  # the oracle's sampling density
+
+    @property
+    def text(self) -> str:
+        sel = "all" if self.labels == ALL_LABELS else list(self.labels)
+        return sweep_text(self.variant, dict(self.axes), self.omega, sel)
+
+    @property
+    def coords(self) -> list:
+        ax = dict(self.axes)
+        labels = (IDENTITY,) if self.variant.kind == "joint_torque" else self.labels
+        return [np.asarray(ax[d], dtype=float) for d in DIMS[:-1]] + [np.asarray(labels)]
+
+    @property
+    def omega_grid(self) -> np.ndarray:
+        start, stop, num = self.omega
+        return np.logspace(math.log10(start), math.log10(stop), int(num))
+
+
+def make_sweep(variant, rng, counts, fixed=None, omega=(1e-2, 10.0, 8), labels=ALL_LABELS, per_decade=None):
+    """Random axes: counts[name] values per axis (joint values uniform over the typical ranges
+    of SPEC §2, kp and ki log-uniform over 0.1 … 3000, b log-uniform over 5 … 200), the values
+    of ``fixed`` included."""
+    fixed = fixed or {}
+    draw = {"theta1": lambda k: rng.uniform(-0.7, 0.7, k), "theta2": lambda k: rng.uniform(-0.7, 0.7, k),
+            "d4": lambda k: rng.uniform(0.02, 0.15, k), "kp": lambda k: 10 ** rng.uniform(-1, math.log10(3000), k),
+            "ki": lambda k: 10 ** rng.uniform(-1, math.log10(3000), k), "b": lambda k: 10 ** rng.uniform(0.7, 2.3, k)}
+    axes = []
+    for name in (*JOINTS, "kp", "ki", "b"):
+        vals = list(np.atleast_1d(fixed.get(name, [])).astype(float))
+        k = counts[name] - len(vals)
+        vals += [float(np.float64(v)) for v in draw[name](max(k, 0))]
+        axes.append((name, tuple(sorted(set(vals)))))
+    return Sweep(variant, tuple(axes), omega, labels, per_decade or CI_PER_DECADE)
+
+
+def evaluate(sweep: Sweep) -> OracleResult:
+    """The oracle on every point of the sweep's (joints, kp, ki, b, selection) grid."""
+    return _evaluate(sweep)
+
+
+@functools.lru_cache(maxsize=None)
+def _evaluate(sweep: Sweep) -> OracleResult:
+    variant, per_decade = sweep.variant, sweep.per_decade
+    coords = sweep.coords
+    pts, shape = list(itertools.product(*coords)), tuple(len(c) for c in coords)
+    omega = sweep.omega_grid
+    w1, wW = float(omega[0]), float(omega[-1])
+    configs = sorted({tuple(float(x) for x in p[:3]) for p in pts})
+    Ms = dict(zip(configs, inertia(np.array(configs, dtype=float))))
+    Js = {q: jacobian(q) for q in configs}
+    total = len(pts)
+    defined = np.zeros(total, bool)
+    coeffs, flat, which, seen = [], [], [], {}
+    for k, (t1, t2, d4, kp, ki, b, label) in enumerate(pts):
+        q = (float(t1), float(t2), float(d4))
+        if not assumption1(Js[q], str(label)):
+            continue
+        defined[k] = True
+        c = coefficients(variant, Js[q], Ms[q], float(kp), float(ki), float(b), str(label))
+        key = c.key()  # points with the same admittance (e.g. selections that only enter the mask)
+        if key not in seen:
+            seen[key] = len(coeffs)
+            coeffs.append(c)
+        which.append(seen[key])
+        flat.append(k)
+    orc = Oracle(coeffs)
+    flat = np.array(flat, dtype=int)
+    which = np.array(which, dtype=int)
+    idx = np.arange(orc.P)
+    poles = np.array([poles_ok(c) for c in coeffs])
+    resid = np.array([residue_ok(c) for c in coeffs])
+    # the band [ω_1, ω_W]: dense samples, the sweep's own grid, polished minima
+    band = np.unique(np.r_[log_grid(w1, wW, per_decade), omega])
+    band = band[(band >= w1) & (band <= wW)]
+    f_band, where = orc.infimum(idx, band, w1, wW)
+    # the whole axis (0, ∞): a coarse screen first (inf ν <= any sample: where a sample is
+    # already clearly below −TOL the verdict is decided), then dense samples over
+    # [OMEGA_LO, OMEGA_HI] and the band, polished, where it is not
+    decided = -TOL - 2 * AMBIGUOUS
+    coarse = log_grid(OMEGA_LO, OMEGA_HI, 10)
+    f_all = np.minimum(orc.objective(idx, np.broadcast_to(coarse, (len(idx), len(coarse)))).min(axis=1), f_band)
+    open_ = np.flatnonzero(f_all >= decided)
+    if len(open_):
+        full = np.unique(np.r_[log_grid(OMEGA_LO, OMEGA_HI, per_decade), band])
+        f_open, _ = orc.infimum(open_, full, OMEGA_LO, OMEGA_HI, skip_below=decided)
+        f_all[open_] = np.minimum(f_all[open_], f_open)
+    nullb = orc.null
+    index = np.where(nullb, np.minimum(f_band, 0.0), f_band)
+    inf_all = np.where(nullb, np.minimum(f_all, 0.0), f_all)
+    verdict = poles & resid & (inf_all >= -TOL)
+
+    def full_array(v, fill=np.nan):
+        out = np.full(total, fill, dtype=float)
+        out[flat] = np.asarray(v)[which]
+        return out.reshape(shape)
+
+    return OracleResult(defined.reshape(shape), full_array(verdict.astype(float)), full_array(inf_all),
+                        full_array(index), full_array(where), full_array(poles.astype(float)),
+                        full_array(resid.astype(float)), orc, flat, which)
+
+
+def dataset_array(ds, name):
+    return np.asarray(ds[name].transpose(*DIMS).values, dtype=float)
