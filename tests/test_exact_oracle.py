@@ -27,10 +27,21 @@ log10 ω). Poles (Re < 0 except s = 0) and the residue at s = 0 (Hermitian PSD) 
 in closed form. J is the closed form of tests/helpers.py, M the robot model's
 (``kdm_sweep.robots.MC2E``, tested against Pinocchio elsewhere).
 
+Where P = Π Jᵀ (every kind but force and the naive "selection" inverse damping with S ≠ I)
+H = diag(R Hx Rᵀ, 0) has 6 − n structural zero eigenvalues, so ν = min(μ, 0) with
+μ = λ_min/max|λ| of R Hx Rᵀ: ν is exactly 0 where μ > 0. "Rounding-ambiguous" (verdict not
+compared) is then judged on μ, i.e. on the part of H that is not structurally zero: a point
+is ambiguous when its inf over (0, ∞) of μ (elsewhere ν) lies within 1e-8 of −1e-9.
+
+The oracle is also checked against the paper's closed forms (Prop. 1, Prop. 2 (24),
+Prop. 3, the exact scalar form of Prop. 5 for (50), Prop. 4's sufficient condition), so a
+disagreement with kdm_sweep points at kdm_sweep.
+
 CI subset (unmarked): one coarse-grid sweep per kind/variant (8 ω points, so most of the
-evidence lies off the grid), with the reproducers and the basin case embedded in their
-axes, plus the reproducers on moved grids. ``slow``: >= 2,000 defined points per
-kind/variant, 22,001 oracle frequencies.
+evidence lies off the grid), the reproducers and the basin case embedded in their axes,
+and the reproducers on a moved grid (8 points 1e-4 … 1). ``slow``: >= 2,000 defined
+points per kind/variant, 22,001 oracle frequencies, and the reproducers on 16 points
+1e-2 … 1e4.
 """
 
 from __future__ import annotations
@@ -58,7 +69,8 @@ THETA3 = 0.0
 
 TOL = 1e-9  # Property 1 tolerance on the normalised ν (SPEC §4)
 INDEX_ATOL = 1e-8  # passivity_index: the infimum over the band to 1e-8
-AMBIGUOUS = 1e-8  # verdicts with |inf ν + TOL| <= this are rounding-ambiguous and not compared
+AMBIGUOUS = 1e-8  # verdicts with |inf ν + TOL| <= this are rounding-ambiguous and not compared (ν of
+# the part of H that is not structurally zero: see OracleResult.ambiguous)
 MAX_AMBIGUOUS_FRACTION = 0.01
 RANK_TOL = 1e-9  # Assumption 1: σ_min/σ_max > 1e-9 (SPEC §6)
 
@@ -359,7 +371,9 @@ class Oracle:
         """inf of f over [lo, hi] per point: samples on ``grid`` (sorted, inside [lo, hi]),
         then minimize_scalar (bounded, in log10 ω) around the local minima of the samples
         that lie within REFINE_MARGIN of the best. Returns (inf f, argmin ω).
-        ``skip_below``: no polishing where the best sample is already below it."""
+        ``skip_below``: no polishing where the best sample is already below it (the verdict
+        is decided), nor where it is above REFINE_MARGIN (it cannot reach −TOL) — for the
+        sign of the infimum only."""
         idx = np.asarray(idx)
         grid = np.asarray(grid, dtype=float)
         f = self.objective(idx, np.broadcast_to(grid, (len(idx), len(grid))))
@@ -370,8 +384,8 @@ class Oracle:
             fp = f[p]
             if best[p] <= -1.0 + 1e-15 or (skip_below is not None and best[p] < skip_below):
                 continue  # ν >= −1: nothing lower to find; or the verdict is already decided
-            if self.null[i] and best[p] > REFINE_MARGIN:
-                continue  # μ well above 0 at every sample: ν = min(μ, 0) = 0 on the whole interval
+            if (self.null[i] or skip_below is not None) and best[p] > REFINE_MARGIN:
+                continue  # well above 0 at every sample: ν = min(μ, 0) = 0, or far from −TOL
             left = np.r_[np.inf, fp[:-1]]
             right = np.r_[fp[1:], np.inf]
             cand = np.flatnonzero((fp <= left) & (fp <= right) & (fp <= best[p] + REFINE_MARGIN))
@@ -406,6 +420,8 @@ class OracleResult:
     oracle: Oracle
     flat: np.ndarray  # position of each defined point in the flattened sweep arrays
     which: np.ndarray  # the oracle's (deduplicated) point of each of them
+    ambiguous: np.ndarray  # |inf f + TOL| <= AMBIGUOUS (poles and residue fine): verdict not compared
+    uidx: np.ndarray  # the oracle's point of each sweep point (−1 where undefined)
 
 
 def assumption1(J, label):
@@ -525,10 +541,316 @@ def _evaluate(sweep: Sweep) -> OracleResult:
         out[flat] = np.asarray(v)[which]
         return out.reshape(shape)
 
+    # ambiguity is judged on the part of H that is not structurally zero: where H = diag(R Hx Rᵀ, 0)
+    # ν = min(μ, 0) is exactly 0 wherever μ > 0, and only μ near −TOL is a rounding question
+    ambiguous = poles & resid & (np.abs(f_all + TOL) <= AMBIGUOUS)
+    uidx = np.full(total, -1, dtype=int)
+    uidx[flat] = which
     return OracleResult(defined.reshape(shape), full_array(verdict.astype(float)), full_array(inf_all),
                         full_array(index), full_array(where), full_array(poles.astype(float)),
-                        full_array(resid.astype(float)), orc, flat, which)
+                        full_array(resid.astype(float)), orc, flat, which,
+                        full_array(ambiguous.astype(float), 0.0).astype(bool), uidx.reshape(shape))
 
 
-def dataset_array(ds, name):
-    return np.asarray(ds[name].transpose(*DIMS).values, dtype=float)
+
+
+def dataset_array(ds, name, sweep: Sweep):
+    """A variable of kdm_sweep's result on the sweep's grid, dims in the order of DIMS
+    (without selection for the variables that have none)."""
+    da = ds[name]
+    if "selection" in da.dims:
+        da = da.sel(selection=list(sweep.coords[-1]))
+    dims = [d for d in DIMS if d in da.dims]
+    return np.asarray(da.transpose(*dims).values, dtype=float)
+
+
+def describe(sweep: Sweep, pos, **columns) -> str:
+    """One line per point: its coordinates and the given arrays' values there."""
+    lines = []
+    for p in pos[:12]:
+        p = tuple(int(i) for i in p)
+        where = ", ".join(f"{d}={sweep.coords[k][p[k]]!s}" if d == "selection" else f"{d}={sweep.coords[k][p[k]]:.17g}"
+                          for k, d in enumerate(DIMS))
+        vals = ", ".join(f"{name}={np.asarray(arr)[p]:.10g}" for name, arr in columns.items())
+        lines.append(f"  {where}: {vals}")
+    more = f"\n  ... and {len(pos) - 12} more" if len(pos) > 12 else ""
+    return "\n".join(lines) + more
+
+
+# =============================================================== the sweeps
+CI_PER_DECADE = 2000 / math.log10(OMEGA_HI / OMEGA_LO)  # 2,001 oracle frequencies over the whole axis
+SLOW_PER_DECADE = 22000 / math.log10(OMEGA_HI / OMEGA_LO)  # 22,001
+CI_COUNTS = dict(theta1=2, theta2=2, d4=1, kp=2, ki=4, b=1)  # 32 x 21 selections
+JT_CI_COUNTS = dict(theta1=3, theta2=3, d4=2, kp=3, ki=6, b=1)  # joint_torque has no selection axis: 324
+SLOW_COUNTS = dict(theta1=4, theta2=3, d4=2, kp=2, ki=6, b=1)  # 288 x 21
+JT_SLOW_COUNTS = dict(theta1=6, theta2=5, d4=3, kp=4, ki=6, b=2)  # 4,320
+MIN_DEFINED = {"ci": 150, "slow": 2000}
+EMBEDDED_REPRODUCER = {"damping_velocity_eq48": REPRO_DV_KI, "damping_force_eq40": REPRO_DF_KI}
+SEEDS = {vid: 20_100 + k for k, vid in enumerate(VARIANTS)}
+
+
+@functools.lru_cache(maxsize=None)
+def ci_sweep(vid: str) -> Sweep:
+    """The CI sweep of a variant: 8 ω points; the force sweep holds the basin point (and its
+    ω grid 1e-3 … 1e4), the damping sweeps (48) and (40) their reproducer."""
+    v = VARIANTS[vid]
+    rng = np.random.default_rng(SEEDS[vid])
+    counts = JT_CI_COUNTS if v.kind == "joint_torque" else CI_COUNTS
+    if vid == "force":
+        return make_sweep(v, rng, counts, fixed={k: [x] for k, x in BASIN_POINT.items()}, omega=(1e-3, 1e4, 8))
+    if vid in EMBEDDED_REPRODUCER:
+        fixed = dict({k: [x] for k, x in REPRO_POINT.items()}, ki=[EMBEDDED_REPRODUCER[vid]])
+        return make_sweep(v, rng, counts, fixed=fixed)
+    return make_sweep(v, rng, counts)
+
+
+@functools.lru_cache(maxsize=None)
+def slow_sweep(vid: str) -> Sweep:
+    v = SLOW_VARIANTS[vid]
+    rng = np.random.default_rng(SEEDS[vid] + 500)
+    counts = JT_SLOW_COUNTS if v.kind == "joint_torque" else SLOW_COUNTS
+    return make_sweep(v, rng, counts, per_decade=SLOW_PER_DECADE)
+
+
+def case(vid: str, size: str):
+    """(sweep, kdm_sweep's Dataset, the oracle's result) of a variant's CI or slow sweep."""
+    sweep = ci_sweep(vid) if size == "ci" else slow_sweep(vid)
+    ds = run_sweep(sweep.text)
+    for k, d in enumerate(DIMS[:-1]):
+        np.testing.assert_array_equal(np.asarray(ds[d].values, dtype=float), sweep.coords[k], err_msg=d)
+    np.testing.assert_allclose(np.asarray(ds["omega"].values), sweep.omega_grid, rtol=1e-13)
+    return sweep, ds, evaluate(sweep)
+
+
+SIZES = ["ci", pytest.param("slow", marks=pytest.mark.slow)]
+VIDS = list(VARIANTS)
+
+
+# =============================================================== case 1: random points
+def check_mask(sweep, ds, o, size):
+    """``passive`` is NaN exactly where Assumption 1 fails (rank J = rank RJ = n), and the sweep
+    has enough defined points for the other checks."""
+    P = dataset_array(ds, "passive", sweep)
+    bad = np.argwhere(np.isnan(P) == o.defined)
+    if bad.size:
+        return [f"{len(bad)} points with (passive is NaN) != (Assumption 1 fails):\n"
+                + describe(sweep, bad, passive=P, oracle_defined=o.defined)]
+    if o.defined.sum() < MIN_DEFINED[size]:
+        return [f"only {int(o.defined.sum())} defined points"]
+    return []
+
+
+def check_verdict(sweep, ds, o):
+    """Property 1 over the whole axis: ``passive`` = poles, residue at 0 and ν(ω) >= −1e-9 for
+    every ω > 0, on every defined point but the rounding-ambiguous ones (< 1 %)."""
+    out = []
+    P = dataset_array(ds, "passive", sweep)
+    I = dataset_array(ds, "passivity_index", sweep)
+    n_amb, n_def = int(o.ambiguous.sum()), int(o.defined.sum())
+    if not n_amb < MAX_AMBIGUOUS_FRACTION * n_def:
+        out.append(f"{n_amb} of {n_def} points rounding-ambiguous")
+    check = o.defined & ~o.ambiguous
+    bad = np.argwhere(check & (P != o.passive))
+    if bad.size:
+        out.append(f"passive: {len(bad)} of {int(check.sum())} verdicts differ from the oracle "
+                   f"(oracle_inf_nu: its inf of ν over (0, ∞), an upper bound where it is clearly < −1e-9):\n"
+                   + describe(sweep, bad, passive=P, oracle=o.passive, oracle_inf_nu=o.inf_all, poles_ok=o.poles,
+                              residue_ok=o.residue, index=I, oracle_index=o.index))
+    return out
+
+
+def check_index(sweep, ds, o):
+    """``passivity_index`` = inf of ν over the closed band [ω_1, ω_W], to 1e-8, everywhere defined."""
+    I = dataset_array(ds, "passivity_index", sweep)
+    W = dataset_array(ds, "passivity_omega", sweep)
+    bad = np.argwhere(o.defined & ~(np.abs(I - o.index) <= INDEX_ATOL))
+    if bad.size:
+        return [f"passivity_index: {len(bad)} of {int(o.defined.sum())} off by > {INDEX_ATOL}:\n"
+                + describe(sweep, bad, index=I, oracle_index=o.index, diff=I - o.index, omega=W,
+                           oracle_omega=o.where)]
+    return []
+
+
+def check_omega(sweep, ds, o):
+    """``passivity_omega`` lies in the band and the oracle's ν there is ``passivity_index`` (1e-8)."""
+    I = dataset_array(ds, "passivity_index", sweep)
+    W = dataset_array(ds, "passivity_omega", sweep)
+    w1, wW = sweep.omega_grid[0], sweep.omega_grid[-1]
+    d = o.defined
+    outside = np.argwhere(d & ~((W >= w1 * (1 - 1e-12)) & (W <= wW * (1 + 1e-12))))
+    if outside.size:
+        return [f"passivity_omega outside [{w1}, {wW}] on {len(outside)} points:\n"
+                + describe(sweep, outside, omega=W, index=I)]
+    nu_at = np.full(I.shape, np.nan)
+    nu_at[d] = o.oracle.nu(o.uidx[d], W[d][:, None])[:, 0]
+    bad = np.argwhere(d & ~(np.abs(nu_at - I) <= INDEX_ATOL))
+    if bad.size:
+        return [f"passivity_omega: {len(bad)} points where the oracle's ν(passivity_omega) != passivity_index:\n"
+                + describe(sweep, bad, index=I, oracle_nu_at_omega=nu_at, omega=W, oracle_index=o.index,
+                           oracle_omega=o.where)]
+    return []
+
+
+@pytest.mark.parametrize("size", SIZES)
+@pytest.mark.parametrize("vid", VIDS)
+def test_random_sweep_against_oracle(vid, size):
+    """Case 1, one kdm_sweep run per kind/variant (CI: 8 ω points, so that most of the evidence
+    lies off the grid): Assumption 1 mask, ``passive`` (whole axis), ``passivity_index`` (band,
+    1e-8), ``passivity_omega`` (attains it). All four are checked before failing."""
+    sweep, ds, o = case(vid, size)
+    failures = check_mask(sweep, ds, o, size)
+    if not failures:
+        failures += check_verdict(sweep, ds, o) + check_index(sweep, ds, o) + check_omega(sweep, ds, o)
+    assert not failures, f"{vid} ({size}, {int(o.defined.sum())} defined points):\n" + "\n".join(failures)
+
+
+# =============================================================== case 2: the reproducers
+REPRO_CROSSING = {"damping_velocity_eq48": 6.6e3, "damping_force_eq40": 2.2e4}  # rad/s, ν < 0 above
+
+
+def _single_point(vid, ki, omega):
+    axes = tuple((k, (float(REPRO_POINT[k]),)) for k in JOINTS) + (
+        ("kp", (REPRO_POINT["kp"],)), ("ki", (float(ki),)), ("b", (REPRO_POINT["b"],)))
+    return Sweep(VARIANTS[vid], axes, omega, (IDENTITY,), CI_PER_DECADE)
+
+
+@pytest.mark.parametrize("vid", list(EMBEDDED_REPRODUCER))
+def test_reproducer_is_not_passive(vid):
+    """mc2e, θ3 = 0, tip / base, θ1 = −0.5, θ2 = −0.4, d4 = 0.08, Kp = 0.6 I, B = 50 I, S = I,
+    ω grid 8 points 1e-2 … 10: ν >= 0 on the band, ν < 0 only above ~6.6e3 rad/s ((48), a = 0.01,
+    ki = 1157.13) or ~2.2e4 rad/s ((40), D = 100 I, ki = 126.79): ``passive`` = 0 (and
+    ``prop5_exact`` = 0 for (48))."""
+    sweep, ds, o = case(vid, "ci")
+    ki = EMBEDDED_REPRODUCER[vid]
+    at = dict(REPRO_POINT, ki=ki)
+    # the oracle: the crossing is where it is said to be, far above the band
+    sw1 = _single_point(vid, ki, (1e-2, 10.0, 8))
+    r1 = evaluate(sw1)
+    i = int(r1.uidx.ravel()[0])
+    w = np.logspace(-8, 10, 18001)
+    nu = r1.oracle.nu([i], w[None])[0]
+    neg = w[nu < -TOL]
+    assert neg.size and r1.passive.ravel()[0] == 0.0
+    assert abs(neg[0] / REPRO_CROSSING[vid] - 1) < 0.1, neg[0]
+    assert nu[w < neg[0]].min() >= -TOL and nu[w > 1.2 * neg[0]].max() < -TOL  # one crossing, then < 0
+    assert r1.index.ravel()[0] >= -TOL  # the band [1e-2, 10] alone says passive
+    p = float(ds["passive"].sel(selection=IDENTITY, **at))
+    assert p == 0.0, f"passive = {p} at the reproducer (oracle: ν < −1e-9 above {neg[0]:.4g} rad/s, ν(1e6) = " \
+                     f"{r1.oracle.nu([i], np.array([[1e6]]))[0, 0]:.3g})"
+    if vid == "damping_velocity_eq48":
+        e = float(ds["prop5_exact"].sel(**at))
+        assert e == 0.0, f"prop5_exact = {e} at the reproducer"
+
+
+MOVED_GRIDS = [(vid, g) for vid in EMBEDDED_REPRODUCER for g in ((1e-4, 1.0, 8), (1e-2, 1e4, 16))]
+
+
+@pytest.mark.parametrize("vid,omega", [pytest.param(v, g, marks=[pytest.mark.slow] if g[2] == 16 else [],
+                                                    id=f"{v}-{g[0]:g}-{g[1]:g}-{g[2]}") for v, g in MOVED_GRIDS])
+def test_reproducer_verdict_does_not_depend_on_the_grid(vid, omega):
+    """The reproducers with the ω grid moved (8 points 1e-4 … 1; 16 points 1e-2 … 1e4): still
+    ``passive`` = 0 (``prop5_exact`` = 0); index and its ω as the oracle's on the new band."""
+    ki = EMBEDDED_REPRODUCER[vid]
+    sweep = _single_point(vid, ki, omega)
+    ds = run_sweep(sweep.text)
+    o = evaluate(sweep)
+    P = dataset_array(ds, "passive", sweep).ravel()[0]
+    I = dataset_array(ds, "passivity_index", sweep).ravel()[0]
+    W = dataset_array(ds, "passivity_omega", sweep).ravel()[0]
+    assert o.passive.ravel()[0] == 0.0
+    assert P == 0.0, f"passive = {P} on the grid {omega} (index {I:.6g} at {W:.6g} rad/s)"
+    if vid == "damping_velocity_eq48":
+        assert float(ds["prop5_exact"].values.ravel()[0]) == 0.0
+    assert abs(I - o.index.ravel()[0]) <= INDEX_ATOL, (I, o.index.ravel()[0])
+    nu_w = o.oracle.nu([int(o.uidx.ravel()[0])], np.array([[W]]))[0, 0]
+    assert abs(nu_w - I) <= INDEX_ATOL, (W, nu_w, I)
+
+
+# =============================================================== case 3: the basin
+def test_basin_index_is_minus_one():
+    """force, θ1 = 0.2, θ2 = −0.4, d4 = 0.08, Kp = 0.6 I, ki = 56.60, B = 50 I, S = fx,fz,mz, ω grid
+    8 points 1e-3 … 1e4: ν = −1 on 4.7 … 7 rad/s, between grid points: ``passivity_index`` = −1."""
+    sweep, ds, o = case("force", "ci")
+    at = dict(BASIN_POINT, selection=BASIN_SELECTION)
+    pos = tuple(int(np.flatnonzero(sweep.coords[k] == (at[d] if d != "selection" else BASIN_SELECTION))[0])
+                for k, d in enumerate(DIMS))
+    i = int(o.uidx[pos])
+    w = np.linspace(4.8, 7.0, 45)
+    assert np.all(o.oracle.nu(np.full(len(w), i), w[:, None])[:, 0] <= -1 + 1e-12)
+    assert abs(o.index[pos] + 1) <= 1e-12
+    grid = sweep.omega_grid
+    assert o.oracle.nu(np.full(len(grid), i), grid[:, None])[:, 0].min() > -1 + 1e-5  # off the grid
+    I = float(ds["passivity_index"].sel(**at))
+    W = float(ds["passivity_omega"].sel(**at))
+    assert abs(I + 1) <= INDEX_ATOL, f"passivity_index = {I!r} at {W:.6g} rad/s, expected −1"
+
+
+# =============================================================== case 4: Prop. 5, exactly
+@pytest.mark.parametrize("size", SIZES)
+def test_prop5_exact_equals_passive(size):
+    """damping_velocity with (48) and (50), A = a Kp⁻¹: ``passive`` (S = I) = ``prop5_exact`` on
+    every defined point."""
+    sweep, ds, o = case("damping_velocity_eq48", size)
+    P = dataset_array(ds, "passive", sweep)[..., -1]
+    assert sweep.coords[-1][-1] == IDENTITY
+    E = dataset_array(ds, "prop5_exact", sweep)
+    d = ~np.isnan(P)
+    assert d.sum() > 0
+    bad = np.argwhere(d & (P != E))
+    pos = [tuple(b) + (len(sweep.coords[-1]) - 1,) for b in bad]
+    assert not bad.size, f"{len(bad)} of {int(d.sum())} points with passive != prop5_exact:\n" + describe(
+        sweep, pos, passive=dataset_array(ds, "passive", sweep), oracle=o.passive,
+        prop5_exact=np.broadcast_to(E[..., None], o.passive.shape))
+
+
+# =============================================================== the oracle against the paper
+def _closed_form(vid, sweep, o):
+    """The verdict the paper's propositions give in closed form (NaN: no closed form), and a
+    relative margin to the threshold (points within 1e-6 of it are not compared)."""
+    coords = sweep.coords
+    shape = o.passive.shape
+    expected = np.full(shape, np.nan)
+    margin = np.full(shape, np.inf)
+    configs = {}
+    for pos in itertools.product(*(range(s) for s in shape)):
+        if not o.defined[pos]:
+            continue
+        t1, t2, d4, kp, ki, b = (float(coords[k][pos[k]]) for k in range(6))
+        label = str(coords[6][pos[6]])
+        q = (t1, t2, d4)
+        if q not in configs:
+            configs[q] = (np.linalg.eigvalsh(inertia(np.array([q]))[0])[-1], jacobian(q))
+        smax, J = configs[q]
+        S = reduction(label).T @ reduction(label)
+        c1 = np.linalg.norm(S @ J - J) <= 1e-12 * np.linalg.norm(J)
+        prop2 = b * (kp + 1) / ki - smax  # (24)
+        if vid == "joint_torque" or (vid == "force" and c1):  # Prop. 2; Prop. 3 with C1
+            expected[pos], margin[pos] = float(prop2 >= 0), abs(prop2) / smax
+        elif vid == "force":  # Prop. 3: C1 fails
+            expected[pos] = 0.0
+        elif vid == "velocity":  # Prop. 1
+            expected[pos] = 1.0
+        elif vid == "damping_velocity_eq48":  # (50), scalar gains: ki <= (1+a)(b+kp)kp / (a σ_max(M))
+            a = sweep.variant.opt["a"]
+            lim = (1 + a) * (b + kp) * kp / (a * smax)
+            expected[pos], margin[pos] = float(ki <= lim), abs(ki - lim) / lim
+        elif vid.startswith("damping_force") and prop2 >= 0:  # Prop. 4 (sufficient): Y_τ passive, Jᵀ𝒟J̃ ≻ 0
+            expected[pos], margin[pos] = 1.0, prop2 / smax
+    return expected, margin
+
+
+@pytest.mark.parametrize("size", SIZES)
+@pytest.mark.parametrize("vid", ["force", "joint_torque", "velocity", "damping_force_eq40", "damping_force_eq43",
+                                 "damping_velocity_eq48"])
+def test_oracle_agrees_with_the_propositions(vid, size):
+    """The oracle itself (no kdm_sweep run): its verdict is Prop. 1 (velocity), Prop. 2 (24)
+    (joint_torque), Prop. 3 (force), the exact scalar form of Prop. 5 for (50), and Prop. 4's
+    sufficient condition (damping_force), away from the thresholds."""
+    sweep = ci_sweep(vid) if size == "ci" else slow_sweep(vid)
+    o = evaluate(sweep)
+    expected, margin = _closed_form(vid, sweep, o)
+    check = ~np.isnan(expected) & (margin > 1e-6) & ~o.ambiguous
+    assert check.sum() > 0
+    bad = np.argwhere(check & (o.passive != expected))
+    assert not bad.size, f"oracle != closed form on {len(bad)} points:\n" + describe(
+        sweep, bad, oracle=o.passive, expected=expected, inf_nu_all=o.inf_all, margin=margin)

@@ -25,8 +25,22 @@ from helpers import ROOT, mc2e_J, sel, shrink
 
 M3 = np.diag([1.0, 1.0, 3.0])
 LABELS = ("fx,fy,fz,mx,my,mz", "fx,fy,fz", "fx,fy,mz", "fy,mx,my")
-_exact_fast = jax.jit(lambda ctrl, p, om, g: ctrl.passivity_exact(p, om, g))
-_exact_ref = jax.jit(lambda ctrl, p, om, g: ctrl.passivity_exact(p, om, g, fast=False))
+_exact_fast_z = jax.jit(lambda ctrl, p, om, g, z: ctrl.passivity_exact(p, om, g, z))
+_exact_ref_z = jax.jit(lambda ctrl, p, om, g, z: ctrl.passivity_exact(p, om, g, z, fast=False))
+_zeros_in = jax.jit(lambda ctrl, p, om: ctrl.passivity_zeros(p, om))
+
+
+def _zeros(ctrl, p, om):
+    """The breakpoints as the engine computes them: the compiled inputs, then NumPy on the host."""
+    return tuple(jnp.asarray(x) for x in ex.breakpoints_host(*_zeros_in(ctrl, p, om)))
+
+
+def _exact_fast(ctrl, p, om, g):
+    return _exact_fast_z(ctrl, p, om, g, _zeros(ctrl, p, om))
+
+
+def _exact_ref(ctrl, p, om, g):
+    return _exact_ref_z(ctrl, p, om, g, _zeros(ctrl, p, om))
 _REFINED: dict = {}
 
 
@@ -115,8 +129,7 @@ def _band_case(ki=400.0):
 def test_the_zeros_give_the_band_edge():
     ctrl, p = _band_case()
     edge = brentq(lambda lw: _lam_min_np(ctrl, p, 10 ** lw), 0.0, 1.5, xtol=1e-14)  # NumPy: the sign change
-    s, rcond = jax.jit(lambda p: ex.popov_zeros(*ctrl.realisation(p)))(p)
-    s = np.asarray(s)
+    s, rcond = ex.popov_zeros(*(np.asarray(x) for x in _real(ctrl, p)))
     assert float(rcond) > ex.RCOND
     on_axis = s[np.isfinite(s) & (np.abs(s.real) <= 1e-8 * np.abs(s))]
     assert np.min(np.abs(np.abs(on_axis.imag) / 10 ** edge - 1)) < 1e-8

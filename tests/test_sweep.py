@@ -155,8 +155,11 @@ def _lowered_lapack_calls(plan, stage):
 
     kin_stage = plan.stage("kinematics")
     kin = [np.asarray(x) for x in jax.jit(jax.vmap(kin_stage.kernel))(plan.Q[:2])]
-    # the grid stage's outputs (index_grid, omega_grid, passive_grid, index, omega)
-    prior = (np.zeros(2), np.ones(2), np.ones(2, bool), np.zeros(2), np.ones(2)) if stage.prior else None
+    # the outputs of the prior stages: the grid stage's (index_grid, omega_grid, passive_grid, index, omega),
+    # the zeros stage's (breakpoints, rcond)
+    outs = {"passivity": (np.zeros(2), np.ones(2), np.ones(2, bool), np.zeros(2), np.ones(2)),
+            "passivity_zeros": (np.ones((2, 4 * plan.cfg.n + 2)), np.ones(2))}
+    prior = sum((outs[s] for s in stage.prior), ()) if stage.prior else None
     args = [jax.tree_util.tree_map(lambda a: np.asarray(a)[np.arange(2) % len(a)], g)
             for g in plan.groups(stage, kin, prior)]
     text = jax.jit(jax.vmap(stage.kernel)).lower(*args).as_text()

@@ -356,7 +356,8 @@ def kdm_w1_exact(w, J):
     """The sweep's passivity stages on W1's points, as ``[frequency] exact`` runs them: the
     grid verdict alone (``exact = false``; fast path, ``eigvalsh`` fallback; sharded), the
     grid stage with the refined index (sharded), and the exact verdict where the grid says
-    passive (LAPACK, one device, calls of ``GATED_CALL``). Returns ``(grid outputs, exact
+    passive (the zeros by NumPy on the host between two sharded kernels, calls of
+    ``GATED_CALL``). Returns ``(grid outputs, exact
     outputs, grid s, refined-grid s, exact s)``."""
     from ..physics import exact_passivity as ex
 
@@ -375,22 +376,33 @@ def kdm_w1_exact(w, J):
                     lambda J_, S: ctrl.passivity_refined(pt(J_, S), om, plan, fast=False)[:5], shard=True)
     batch = rk.devices * max(1, LANES_PER_DEVICE // (len(plan.samples) + ex.INDEX_BASINS * (ex.GOLDEN_ITERS + 3)))
     grid, t_refined, _ = _timed(rk, rk.put([J, w["S"]]), total, batch)
-    ek = GridKernel(lambda J_, S, g: ctrl.passivity_exact(pt(J_, S), om, g), (len(J), Ns),
-                    lambda J_, S, g: ctrl.passivity_exact(pt(J_, S), om, g, fast=False)[:4], shard=False)
-    placed = ek.put([J, w["S"], tuple(grid)])
     gated = np.flatnonzero(np.asarray(grid[2]) != 0)
     exact = [np.array(x) for x in ex.skipped_verdict(tuple(grid))]
     t_exact = 0.0
     if len(gated):
         from ..engine.stages import GATED_CALL
 
+        zk = GridKernel(lambda J_, S: ctrl.passivity_zeros(pt(J_, S), om), (len(J), Ns), shard=True)
+        zplaced = zk.put([J, w["S"]])
+        zk.dispatch(zplaced, np.resize(gated, GATED_CALL))  # compile, untimed
+        ek = GridKernel(lambda J_, S, g: ctrl.passivity_exact(pt(J_, S), om, g[:5], g[5:]), (len(J), Ns),
+                        lambda J_, S, g: ctrl.passivity_exact(pt(J_, S), om, g[:5], g[5:], fast=False)[:4],
+                        shard=True)
+        t0 = time.perf_counter()
+        zeros = eval_grid(zk, zplaced, 0, total, GATED_CALL, keep=lambda i: np.asarray(grid[2])[i] != 0)
+        b, rcond = ex.breakpoints_host(*(z[gated] for z in zeros))
+        t_zeros = time.perf_counter() - t0
+        nb = b.shape[-1]
+        full_b, full_r = np.ones((total, nb)), np.zeros(total)
+        full_b[gated], full_r[gated] = b, rcond
+        placed = ek.put([J, w["S"], tuple(grid) + (full_b, full_r)])
         jax.block_until_ready(ek.dispatch(placed, np.resize(gated, GATED_CALL)))  # compile, untimed
         t0 = time.perf_counter()
         for idx, e in padded_batches(gated, GATED_CALL):
             out = ek.collect(placed, idx, ek.dispatch(placed, idx))
             for x, o in zip(exact, out):
                 x[idx[:e]] = o[:e]
-        t_exact = time.perf_counter() - t0
+        t_exact = t_zeros + time.perf_counter() - t0
     return grid, exact, t_grid, t_refined, t_exact
 
 

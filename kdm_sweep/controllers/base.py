@@ -170,13 +170,18 @@ class Controller(abc.ABC):
         index, where, ok2 = exact.refined_index(nu, plan, v)
         return g_index, g_omega, passive, index, where, jnp.all(ok) & ok2
 
-    def passivity_exact(self, p: Point, omega, grid, fast: bool = True):
+    def passivity_zeros(self, p: Point, omega):
+        """``(A, Bm, C, ω_lo, ω_hi)``: what the host needs for the breakpoints of the exact
+        test (:func:`~kdm_sweep.physics.exact_passivity.breakpoints_host`)."""
+        return exact.zeros_inputs(self.realisation(p), self.closed_forms(p), omega)
+
+    def passivity_exact(self, p: Point, omega, grid, zeros, fast: bool = True):
         """``(passivity_index, passivity_omega, passive, certified, verified)``: Property 1
         decided over the whole axis without a grid, at a point whose grid verdict is
-        passive; ``grid``: this point's :meth:`passivity_refined` outputs but the flag.
-        Where ``verified`` is False, recompute with ``fast=False``."""
-        return exact.exact_verdict(self.nu_function(p, fast), self.realisation(p), self.closed_forms(p),
-                                   omega, grid, self.tol)
+        passive; ``grid``: this point's :meth:`passivity_refined` outputs but the flag;
+        ``zeros``: its breakpoints ``(b, rcond)``. Where ``verified`` is False, recompute
+        with ``fast=False``."""
+        return exact.exact_verdict(self.nu_function(p, fast), self.realisation(p), omega, grid, zeros, self.tol)
 
     def gain_conditions(self) -> tuple[Condition, ...]:
         """The kind's own conditions stored over configuration × gains. Default: none."""

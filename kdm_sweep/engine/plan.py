@@ -44,7 +44,7 @@ class StageInputs:
     def __init__(self, kin, defined=None, prior=None):
         self.kin = st.Kinematics(*kin)
         self.defined = defined
-        self.prior = None if prior is None else tuple(np.asarray(o).reshape(-1) for o in prior)
+        self.prior = None if prior is None else tuple(np.asarray(o) for o in prior)  # (points, ...) each
 
 
 class Plan:
@@ -71,7 +71,7 @@ class Plan:
         if cfg.has_passivity:
             self.stages.append(st.passivity(cfg, self.omega))
             if cfg.exact_passivity:
-                self.stages.append(st.passivity_exact(cfg, self.omega))
+                self.stages += [st.passivity_zeros(cfg, self.omega), st.passivity_exact(cfg, self.omega)]
         if cfg.has_closed_loop:
             self.stages.append(st.closed_loop(cfg))
         self._by_name = {s.name: s for s in self.stages}
@@ -108,7 +108,7 @@ class Plan:
         out = [self._group(a, kin) for a in stage.axes]
         if stage.prior is not None:
             if prior is None:
-                raise ValueError(f"stage {stage.name} needs the outputs of {stage.prior}")
+                raise ValueError(f"stage {stage.name} needs the outputs of {', '.join(stage.prior)}")
             out.append(tuple(prior))
         return out
 
@@ -153,6 +153,8 @@ class Plan:
         device keep them in cache and short. A stage without ω: ``stages.CALL_POINTS``, or
         None (the whole chunk)."""
         ndev = jax.local_device_count()
+        if stage.gate is not None:  # few points per chunk: short calls, not padded to the chunk
+            return max(ndev, st.GATED_CALL // ndev * ndev)
         if stage.lanes is None:
             b = st.CALL_POINTS.get(stage.name) if stage.lapack_free else None
             if b is None:
@@ -203,9 +205,16 @@ class Plan:
         if stage.gate is None or prior is None:
             return out
         idx = np.arange(start, stop)
-        skip = ~keep(idx)
+        run = keep(idx)
         fill = stage.skipped(tuple(np.asarray(p)[idx] for p in prior))
-        return [np.where(skip.reshape((-1,) + (1,) * (o.ndim - 1)), np.asarray(f, o.dtype).reshape(o.shape), o)
+        if stage.host is not None:  # the NumPy step, on the computed points only
+            done = stage.host([o[run] for o in out]) if run.any() else None
+            out = [np.array(f) for f in fill]
+            if done is not None:
+                for o, d in zip(out, done):
+                    o[run] = d
+            return out
+        return [np.where(run.reshape((-1,) + (1,) * (o.ndim - 1)), o, np.asarray(f, o.dtype).reshape(o.shape))
                 for o, f in zip(out, fill)]
 
     def _place(self, stage, inputs):

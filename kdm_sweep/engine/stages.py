@@ -41,7 +41,7 @@ from ..physics import environment as env
 from ..physics import exact_passivity as exact
 
 __all__ = ["Stage", "VariableSpec", "Kinematics", "GROUP_DIMS", "kinematics", "conditions", "prop2",
-           "kind_conditions", "passivity", "passivity_exact", "closed_loop", "gain_matrices", "point"]
+           "kind_conditions", "passivity", "passivity_zeros", "passivity_exact", "closed_loop", "gain_matrices", "point"]
 
 # Chunk length of a LAPACK-free stage, in units of run.chunk_size (the SAFE_CHUNK limit is
 # about batched LAPACK). Measured on W1/W2 (2 host devices): 16,384 force closed-loop
@@ -94,9 +94,10 @@ class Stage:
     lapack_free: bool = False
     lanes: int | None = None
     defined_only: bool = False
-    prior: str | None = None  # its kernel's last argument: that stage's outputs at the same point
+    prior: tuple[str, ...] | None = None  # its kernel's last argument: those stages' outputs at the point
     gate: int | None = None  # computed only where that output of ``prior`` is nonzero ...
     skipped: Callable | None = field(default=None, compare=False)  # ... elsewhere: skipped(prior outputs)
+    host: Callable | None = field(default=None, compare=False)  # NumPy step on the computed points' outputs
 
     @property
     def chunk_factor(self) -> int:
@@ -230,18 +231,39 @@ def passivity(cfg, omega) -> Stage:
                          masked=True)))
 
 
+def passivity_zeros(cfg, omega) -> Stage:
+    """The breakpoints of the exact test where the grid verdict is passive (``gate``): the
+    kernel gives each point's realisation and band, the ``host`` step the zeros of Φ by
+    NumPy (:func:`~kdm_sweep.physics.exact_passivity.breakpoints_host`): no LAPACK in a
+    compiled kernel, nothing stored."""
+    ctrl, om, nb = cfg.controller, jnp.asarray(omega), 4 * cfg.n + 2
+
+    def skipped(prior):
+        m = len(prior[0])
+        return [np.ones((m, nb)), np.zeros(m)]
+
+    return Stage("passivity_zeros", ("config", "gains", "selection"),
+                 lambda kin, g, S, grid: ctrl.passivity_zeros(point(kin.J, kin.M, g, S), om),
+                 lapack_free=ctrl.lapack_free("passivity", cfg.n), defined_only=True, prior=("passivity",), gate=2,
+                 skipped=skipped, host=lambda out: list(exact.breakpoints_host(*out)))
+
+
 def passivity_exact(cfg, omega) -> Stage:
     """Property 1 decided over the whole axis without a grid
     (:mod:`kdm_sweep.physics.exact_passivity`), computed only where the grid verdict is
-    passive (``gate``); elsewhere the grid's 0 is final and the index is the grid
+    passive (``gate``), from the grid stage's outputs and the breakpoints of
+    :func:`passivity_zeros`; elsewhere the grid's 0 is final and the index is the grid
     stage's refined one (:func:`~kdm_sweep.physics.exact_passivity.skipped_verdict`)."""
     ctrl, om = cfg.controller, jnp.asarray(omega)
+
+    def run(kin, g, S, prior, fast):
+        return ctrl.passivity_exact(point(kin.J, kin.M, g, S), om, prior[:5], prior[5:], fast=fast)
+
     return Stage(
-        "passivity_exact", ("config", "gains", "selection"),
-        lambda kin, g, S, grid: ctrl.passivity_exact(point(kin.J, kin.M, g, S), om, grid),
-        fallback=lambda kin, g, S, grid: ctrl.passivity_exact(point(kin.J, kin.M, g, S), om, grid, fast=False)[:4],
-        lapack_free=ctrl.lapack_free("passivity", cfg.n), defined_only=True, prior="passivity", gate=2,
-        skipped=exact.skipped_verdict, variables=(
+        "passivity_exact", ("config", "gains", "selection"), lambda *a: run(*a, True),
+        fallback=lambda *a: run(*a, False)[:4],
+        lapack_free=ctrl.lapack_free("passivity", cfg.n), defined_only=True, prior=("passivity", "passivity_zeros"),
+        gate=2, skipped=exact.skipped_verdict, variables=(
             VariableSpec("passivity_index", 0, attrs={"long_name": "inf of nu over [omega_1, omega_W], refined"},
                          masked=True),
             VariableSpec("passivity_omega", 1, attrs={"long_name": "omega at the inf", "units": "rad/s"},

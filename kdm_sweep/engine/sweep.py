@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import sys
 import time
+
+import numpy as np
 from concurrent.futures import ThreadPoolExecutor
 
 from .. import runtime
@@ -76,6 +78,15 @@ def _run_stage(plan, stage, inputs, executor, store, bar):
     return assemble([parts[k] for k in range(len(bounds))], plan.sizes(stage))
 
 
+def _flat_prior(plan, stage, out):
+    """The outputs of ``stage.prior``'s stages, each ``(points, ...)`` over the flat grid."""
+    flat = []
+    for name in stage.prior:
+        k = len(plan.sizes(plan.stage(name)))
+        flat += [np.asarray(o).reshape((-1,) + np.shape(o)[k:]) for o in out[name]]
+    return tuple(flat)
+
+
 def run_sweep(cfg: SweepConfig, progress: bool | None = None, store=None, executor=None) -> Result:
     """Compute every quantity of a sweep (SPEC §5-6, §8).
 
@@ -104,8 +115,8 @@ def run_sweep(cfg: SweepConfig, progress: bool | None = None, store=None, execut
         inputs = None
         for stage in plan.stages:
             bar.stage(stage.name)
-            here = inputs if stage.prior is None else StageInputs(out["kinematics"], out["conditions"][0],
-                                                                  out[stage.prior])
+            here = inputs if stage.prior is None else StageInputs(
+                out["kinematics"], out["conditions"][0], _flat_prior(plan, stage, out))
             out[stage.name] = _run_stage(plan, stage, here, executor, store, bar)
             if stage.name == "kinematics":
                 inputs = StageInputs(out["kinematics"])

@@ -53,7 +53,8 @@ import numpy as np
 
 from . import passivity as pas
 
-__all__ = ["range_basis", "popov_zeros", "reference_nu", "exact_verdict", "skipped_verdict", "tail_conditions",
+__all__ = ["range_basis", "popov_zeros", "zeros_inputs", "breakpoints_host", "reference_nu", "exact_verdict",
+           "skipped_verdict", "tail_conditions",
            "IndexPlan", "index_plan", "refined_index", "RCOND", "GOLDEN_ITERS", "BAND_PAD", "SIGMA_DIRECTION",
            "SAMPLES_PER_DECADE", "INDEX_BASINS", "REAL_ZERO_REL"]
 
@@ -106,28 +107,39 @@ def _zeros_numpy(A, Bm, C):
     return s.astype(complex), rcond.astype(float)
 
 
-def _zeros_host(A, Bm, C):
-    """The callback: a realisation that is not finite (a fault upstream) gives NaN zeros."""
-    A, Bm, C = (np.asarray(x) for x in (A, Bm, C))
-    good = np.isfinite(A).all(axis=(-2, -1)) & np.isfinite(Bm).all(axis=(-2, -1)) & np.isfinite(C).all(axis=(-2, -1))
-    safe = lambda X: np.where(good[..., None, None], X, 0.0)  # noqa: E731
-    A0 = np.where(good[..., None, None], A, -np.eye(A.shape[-1]))
-    s, rcond = _zeros_numpy(A0, safe(Bm), safe(C))
-    return np.where(good[..., None], s, np.nan + 0j), np.where(good, rcond, 0.0)
-
-
 def popov_zeros(A, Bm, C):
     """``(s, rcond)``: the finite and infinite zeros of ``Φ_R`` (4n complex values, ``inf``
     for ``s = ∞``) and the reciprocal condition of ``D̂ = Φ_R(σ)`` (module docstring).
+    NumPy (its LAPACK), stacked over leading axes: it runs on the host between the two
+    compiled kernels of the exact test (:func:`breakpoints_host`), never inside one
+    (XLA:CPU's batched LAPACK deadlocks sporadically, docs/notes.md)."""
+    return _zeros_numpy(A, Bm, C)
 
-    The eigenvalues (and the few small factorisations before them) are NumPy's LAPACK,
-    called from the compiled kernel through ``jax.pure_callback`` on the host: XLA:CPU's
-    own batched LAPACK kernels deadlock sporadically when several calls are in flight
-    (docs/notes.md), NumPy's run one matrix at a time. The stage runs only where the grid
-    verdict is passive (a few % of the points), so the host call costs little."""
-    N = A.shape[-1]
-    out = (jax.ShapeDtypeStruct((2 * N,), jnp.complex128), jax.ShapeDtypeStruct((), jnp.float64))
-    return jax.pure_callback(_zeros_host, out, A, Bm, C, vmap_method="broadcast_all")
+
+def zeros_inputs(realisation, closed_forms, omega):
+    """``(A, Bm, C, ω_lo, ω_hi)`` of a point: what :func:`breakpoints_host` needs (compiled,
+    LAPACK-free where the kind's realisation and closed forms are)."""
+    lo, hi = _band(closed_forms, omega)
+    return (*realisation, lo, hi)
+
+
+def breakpoints_host(A, Bm, C, lo, hi):
+    """``(b, rcond)`` for stacks of points (NumPy): ``b`` the sorted breakpoints in
+    ``[ω_lo, ω_hi]`` (4n of them, a zero on the real axis, at ∞ or beyond the band counted
+    at ``ω_hi``) with ``ω_lo`` and ``ω_hi`` themselves, ``rcond`` that of ``D̂`` (0 for a
+    realisation that is not finite)."""
+    A, Bm, C, lo, hi = (np.asarray(x, float) for x in (A, Bm, C, lo, hi))
+    good = (np.isfinite(A).all(axis=(-2, -1)) & np.isfinite(Bm).all(axis=(-2, -1))
+            & np.isfinite(C).all(axis=(-2, -1)) & np.isfinite(lo) & np.isfinite(hi) & (lo > 0))
+    g3 = good[..., None, None]
+    s, rcond = _zeros_numpy(np.where(g3, A, -np.eye(A.shape[-1])), np.where(g3, Bm, 0.0), np.where(g3, C, 0.0))
+    lo, hi = np.where(good, lo, 1.0), np.where(good, hi, 1.0)
+    with np.errstate(invalid="ignore"):
+        im = np.abs(s.imag)
+        off_real = np.isfinite(im) & (im > REAL_ZERO_REL * np.abs(s))
+    b = np.where(off_real, np.clip(np.where(off_real, im, 1.0), lo[..., None], hi[..., None]), hi[..., None])
+    b = np.sort(np.concatenate([lo[..., None], hi[..., None], b], axis=-1), axis=-1)
+    return b, np.where(good, rcond, 0.0)
 
 
 def reference_nu(Y_of_s):
@@ -158,25 +170,20 @@ def _band(closed_forms, omega):
     return jnp.minimum(w1, jnp.min(poles)) / BAND_PAD, jnp.maximum(wW, jnp.max(poles)) * BAND_PAD
 
 
-def exact_verdict(nu, realisation, closed_forms, omega, grid, tol=pas.DEFAULT_TOL):
+def exact_verdict(nu, realisation, omega, grid, zeros, tol=pas.DEFAULT_TOL):
     """``(passivity_index, passivity_omega, passive, certified, verified)`` at a point whose
     grid verdict is passive (module docstring, "Verdict").
 
     ``nu``: ``ω (array) -> (ν, verified)`` (:func:`reference_nu`, or a kind's certified
     fast path: where ``verified`` is False the engine recomputes the point with the
-    reference); ``realisation``: ``(A, Bm, C)``; ``closed_forms``: ``(poles, K0, lim s Y)``;
-    ``omega``: the sweep's grid (ascending); ``grid``: the grid stage's
-    ``(index_grid, ω, passive_grid, index, ω at the index)`` at the same point.
+    reference); ``realisation``: ``(A, Bm, C)``; ``omega``: the sweep's grid (ascending);
+    ``grid``: the grid stage's ``(index_grid, ω, passive_grid, index, ω at the index)`` at
+    the same point; ``zeros``: its ``(b, rcond)`` from :func:`breakpoints_host`.
     """
     _, _, g_passive, r_index, r_omega = grid
-    lo, hi = _band(closed_forms, omega)
-    s, rcond = popov_zeros(*realisation)
-    b = jnp.abs(jnp.imag(s))
-    off_real = jnp.isfinite(b) & (b > REAL_ZERO_REL * jnp.abs(s))
-    b = jnp.where(off_real, jnp.clip(b, lo, hi), hi)
-    b = jnp.sort(jnp.concatenate([jnp.stack([lo, hi]), b]))
+    b, rcond = zeros
     mids = jnp.sqrt(b[:-1] * b[1:])
-    tests = jnp.concatenate([mids, jnp.stack([lo, hi])])
+    tests = jnp.concatenate([mids, b[:1], b[-1:]])  # between the breakpoints; ω_lo, ω_hi
     t_nu, t_ok = nu(tests)
     certified = (rcond > RCOND) & jnp.all(jnp.isfinite(t_nu))
     t_nu = jnp.where(jnp.isfinite(t_nu), t_nu, 0.0)
@@ -193,7 +200,7 @@ def skipped_verdict(grid):
     """The exact stage's outputs where the grid verdict is not passive (NumPy, per point
     arrays): a refinement could only remove passivity, so the grid's 0 is final and
     certified; the index is the grid stage's refined one."""
-    _, _, g_passive, r_index, r_omega = grid
+    _, _, g_passive, r_index, r_omega = grid[:5]
     return [np.asarray(r_index), np.asarray(r_omega), np.zeros_like(np.asarray(g_passive)),
             np.ones_like(np.asarray(g_passive))]
 
