@@ -374,7 +374,7 @@ def kdm_w1_exact(w, J):
     _, t_grid, _ = _timed(gk, gk.put([J, w["S"]]), total, gk.devices * gk_batch)
     rk = GridKernel(lambda J_, S: ctrl.passivity_refined(pt(J_, S), om, plan), (len(J), Ns),
                     lambda J_, S: ctrl.passivity_refined(pt(J_, S), om, plan, fast=False)[:5], shard=True)
-    batch = rk.devices * max(1, LANES_PER_DEVICE // (len(plan.samples) + ex.INDEX_BASINS * (ex.GOLDEN_ITERS + 3)))
+    batch = rk.devices * max(1, LANES_PER_DEVICE // ex.index_lanes(plan))
     grid, t_refined, _ = _timed(rk, rk.put([J, w["S"]]), total, batch)
     gated = np.flatnonzero(np.asarray(grid[2]) != 0)
     exact = [np.array(x) for x in ex.skipped_verdict(tuple(grid))]

@@ -187,8 +187,11 @@ class Plan:
             defined = None
 
         def keep(idx):
-            ok = np.ones(len(idx), bool) if defined is None else defined[np.unravel_index(idx, sizes)[ic],
-                                                                         np.unravel_index(idx, sizes)[isel]]
+            if defined is None:
+                ok = np.ones(len(idx), bool)
+            else:
+                multi = np.unravel_index(idx, sizes)
+                ok = defined[multi[ic], multi[isel]]
             return ok if gate is None else ok & gate[idx]
         return keep
 

@@ -216,7 +216,7 @@ def passivity(cfg, omega) -> Stage:
         plan = exact.index_plan(omega)
         kernel = lambda kin, g, S: ctrl.passivity_refined(point(kin.J, kin.M, g, S), om, plan)  # noqa: E731
         fallback = lambda kin, g, S: ctrl.passivity_refined(point(kin.J, kin.M, g, S), om, plan, fast=False)[:5]  # noqa: E731
-        lanes = len(plan.samples) + exact.INDEX_BASINS * (exact.GOLDEN_ITERS + 3)
+        lanes = exact.index_lanes(plan)
     else:
         kernel = lambda kin, g, S: ctrl.passivity(point(kin.J, kin.M, g, S), om)  # noqa: E731
         fallback = lambda kin, g, S: ctrl.passivity_reference(point(kin.J, kin.M, g, S), om)  # noqa: E731
@@ -235,7 +235,7 @@ def passivity_zeros(cfg, omega) -> Stage:
     """The breakpoints of the exact test where the grid verdict is passive (``gate``): the
     kernel gives each point's realisation and band, the ``host`` step the zeros of Φ by
     NumPy (:func:`~kdm_sweep.physics.exact_passivity.breakpoints_host`): no LAPACK in a
-    compiled kernel, nothing stored."""
+    compiled kernel; kept in the chunk files, not in the result."""
     ctrl, om, nb = cfg.controller, jnp.asarray(omega), 4 * cfg.n + 2
 
     def skipped(prior):

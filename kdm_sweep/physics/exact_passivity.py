@@ -55,7 +55,7 @@ from . import passivity as pas
 
 __all__ = ["range_basis", "popov_zeros", "zeros_inputs", "breakpoints_host", "reference_nu", "exact_verdict",
            "skipped_verdict", "tail_conditions",
-           "IndexPlan", "index_plan", "refined_index", "RCOND", "GOLDEN_ITERS", "BAND_PAD", "SIGMA_DIRECTION",
+           "IndexPlan", "index_plan", "index_lanes", "refined_index", "RCOND", "GOLDEN_ITERS", "BAND_PAD", "SIGMA_DIRECTION",
            "SAMPLES_PER_DECADE", "INDEX_BASINS", "REAL_ZERO_REL"]
 
 RCOND = 1e-10  # D̂ = Φ_R(σ) regular to this (σ_min / σ_max)
@@ -224,6 +224,12 @@ def index_plan(omega, density=SAMPLES_PER_DECADE) -> IndexPlan:
         pts += [inner, np.array([b])]
         where.append(where[-1] + len(inner) + 1)
     return IndexPlan(np.concatenate(pts), np.asarray(where))
+
+
+def index_lanes(plan: IndexPlan, basins=INDEX_BASINS, iters=GOLDEN_ITERS) -> int:
+    """ν evaluations per point of the grid stage with the index (samples, then the
+    brackets' start, golden steps and parabolic step): sizes its calls."""
+    return len(plan.samples) + basins * (iters + 3)
 
 
 def _local_minima(v):
