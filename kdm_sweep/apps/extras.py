@@ -19,6 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..numerics import ties
 from ..engine.plan import Plan
 from ..engine.stages import point
 from ..io.result import Result, Variable
@@ -48,7 +49,7 @@ def frequency_curves(plan: Plan, res: Result):
             conf.append(np.zeros(len(joint_names)))
             gains.append(np.zeros(3))
             continue
-        k = np.unravel_index(int(np.argmin(sub)), sub.shape)
+        k = np.unravel_index(ties.first_min(sub), sub.shape)  # ties: the first in C order
         q = np.array([cfg.joint_axes[i][1][k[i]] for i in range(len(joint_names))])
         g = np.array([cfg.gains[i][1][k[len(joint_names) + i]] for i in range(3)])
         J = cfg.robot.jacobian(jnp.asarray(q), cfg.point, cfg.frame)

@@ -48,6 +48,7 @@ import math
 import jax.numpy as jnp
 import numpy as np
 
+from ..numerics import ties
 from ..physics.conditions import C1_TOL, RANK_TOL, assumption1
 from ..io.config import COMPONENTS, IDENTITY_LABEL, SweepConfig, selection_label, selection_matrix
 from ..physics.kinematics import change_frame, change_point
@@ -170,6 +171,15 @@ def _selections(n: int):
             yield label, tuple(i for i in range(6) if i not in keep)
 
 
+def limiting_component(rr, unselected) -> str:
+    """The unselected component with the largest residual ``rr`` (ties to rounding: the
+    first in the order fx, fy, fz, mx, my, mz; :mod:`kdm_sweep.numerics.ties`); "" if none."""
+    unselected = sorted(unselected)
+    if not unselected:
+        return ""
+    return COMPONENTS[unselected[ties.first_max(np.asarray(rr)[unselected])]]
+
+
 def row_residuals(J) -> np.ndarray:
     """Worst over the grid of ``max_j |J_rj| / max|J|`` for each of the 6 rows (0 where J = 0)."""
     J = np.asarray(J)
@@ -210,7 +220,7 @@ def scan_selections(robot: Robot, Q, points=None, frames=FRAMES, tol: float = C1
 
         def row(label, unsel, key=(p, f), J=J, rr=rr, base=base):
             worst = float(max(rr[list(unsel)])) if unsel else 0.0
-            lim = COMPONENTS[max(unsel, key=lambda i: rr[i])] if unsel else ""
+            lim = limiting_component(rr, unsel)
             return dict(base, selection=label, worst_residual=worst, c1_holds=worst <= tol,
                         assumption1_everywhere=a1_everywhere(key, J, label), limiting=lim)
 
@@ -221,8 +231,8 @@ def scan_selections(robot: Robot, Q, points=None, frames=FRAMES, tol: float = C1
                 if r["assumption1_everywhere"] or not require_assumption1:
                     found.append(r)
         if sels:
-            best = min(sels, key=lambda s: max(rr[list(s[1])]) if s[1] else 0.0)
-            near.append(row(*best))
+            worst = [max(rr[list(u)]) if u else 0.0 for _, u in sels]
+            near.append(row(*sels[ties.first_min(worst)]))
     return found, near
 
 

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..numerics import ties
 from ..io.store import open_result, read_coord, read_variable
 from .style import PASSIVITY_TOL
 
@@ -199,7 +200,7 @@ def worst_points(res: AtlasData):
         if not np.isfinite(v).any():
             out.append(None)
             continue
-        k = np.unravel_index(int(np.argmin(v)), v.shape)
+        k = np.unravel_index(ties.first_min(v), v.shape)  # ties: the first in C order
         where = {d: float(res.coords[d][k[i]]) for i, d in enumerate(dims)}
         w = float(om[0][s][k]) if om is not None and not om[1][s][k] else None
         out.append((float(v[k]), where, w, k))

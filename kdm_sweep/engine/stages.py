@@ -131,6 +131,15 @@ def point(J, M, g, S) -> Point:
     return Point(J, M, *gain_matrices(g, M.shape[0]), S)
 
 
+def state_size(ctrl, n) -> int:
+    """The order of the kind's :meth:`~kdm_sweep.controllers.Controller.realisation` at
+    ``n`` joints (its shape only, nothing computed): Φ has twice as many zeros."""
+    f64 = jnp.zeros(()).dtype
+    sds = lambda *shape: jax.ShapeDtypeStruct(shape, f64)  # noqa: E731
+    p = Point(sds(6, n), sds(n, n), sds(n, n), sds(n, n), sds(n, n), sds(6, 6))
+    return jax.eval_shape(ctrl.realisation, p)[0].shape[-1]
+
+
 # --------------------------------------------------------------------------- the stages
 def kinematics(cfg, contacts) -> Stage:
     """J, M, the contact offsets and the rank of J at each configuration."""
@@ -236,7 +245,7 @@ def passivity_zeros(cfg, omega) -> Stage:
     kernel gives each point's realisation and band, the ``host`` step the zeros of Φ by
     NumPy (:func:`~kdm_sweep.physics.exact_passivity.breakpoints_host`): no LAPACK in a
     compiled kernel; kept in the chunk files, not in the result."""
-    ctrl, om, nb = cfg.controller, jnp.asarray(omega), 4 * cfg.n + 2
+    ctrl, om, nb = cfg.controller, jnp.asarray(omega), 2 * state_size(cfg.controller, cfg.n) + 2
 
     def skipped(prior):
         m = len(prior[0])

@@ -21,6 +21,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from ..numerics import ties
 from ..numerics.smallmat import positive_definite
 
 __all__ = ["DEFAULT_TOL", "hermitian_part", "normalized_min_eig", "nu_curve", "hermitian_psd",
@@ -75,9 +76,11 @@ def property1(poles, residue0, markov, index, tol=DEFAULT_TOL):
 
 
 def grid_index(nu, omega):
-    """``(min ν, ω at the min)``."""
-    k = jnp.argmin(nu)
-    return nu[k], omega[k]
+    """``(min ν, ω at the min)``; ω of the first grid point that ties with the min to
+    rounding (:mod:`kdm_sweep.numerics.ties`)."""
+    lo = jnp.min(nu)
+    k = jnp.argmax(nu <= lo + ties.tolerance(nu, xp=jnp))
+    return lo, omega[k]
 
 
 def reference_verdict(Y_of_s, closed_forms, omega, tol=DEFAULT_TOL):

@@ -7,6 +7,7 @@ import numpy as np
 
 from ..layout import (Doc, chunked, decorate, fmt_num, fmt_pow10, grid_shape, paged, panel_title, pretty,
                       sel_title, unit_suffix, where_text)
+from ...numerics import ties
 from ..reader import worst_points
 from ..style import MAX_FREQ, OI
 
@@ -72,7 +73,7 @@ def _frequency_page(fig, res, chunk, slots, worst):
             ax2.set_xlabel("ω [rad/s]")
             continue
         nu = nu_d[si]
-        i_min = int(np.argmin(nu))
+        i_min = ties.first_min(nu)
         w_min, nu_min, src = float(om[i_min]), float(nu[i_min]), "grid argmin of ν"
         if worst is not None and worst[si] is not None and worst[si][2] is not None:
             w_min, nu_min, src = worst[si][2], worst[si][0], "passivity_omega"
