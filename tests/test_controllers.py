@@ -228,6 +228,29 @@ def test_velocity_admittance_against_eqs_16_18(q):
 
 
 @pytest.mark.parametrize("q", CONFIGS)
+def test_velocity_hermitian_part_is_y_plus_yh_without_its_cancellation(q):
+    """H = Y_v + Y_vᴴ of the paper's (16) where both are accurate (1e-2 … 1e3 rad/s), and
+    PSD to rounding (of |H|, not of |Y|) far below the PI corner, where Y + Yᴴ is
+    dominated by the rounding of the O(ω) imaginary part: ki = 2808, b = 7.98, kp = 0.772
+    gave ν ~ -1e-9 at 1e-6 rad/s by Y + Yᴴ (issue 23)."""
+    rng = np.random.default_rng(SEED + 3)
+    J, M, _, _ = mc2e(q)
+    for B, Kp, Ki in (_random_gains(rng, 3), (7.98 * np.eye(3), 0.772 * np.eye(3), 2808.0 * np.eye(3))):
+        for w in (1e-2, 0.7, 31.0, 1e3):
+            Y = Yv_paper(1j * w, J, M, B, Kp, Ki)
+            ref = Y + Y.conj().T
+            got = np.asarray(vc.velocity_hermitian(w, J, M, B, Kp, Ki))
+            assert np.abs(got - ref).max() <= 1e-10 * np.abs(Y).max(), w
+        for w in (1e-8, 1e-6, 1e-4):
+            H = np.asarray(vc.velocity_hermitian(w, J, M, B, Kp, Ki))
+            lam = np.linalg.eigvalsh(H)
+            assert lam[0] >= -1e-13 * lam[-1] and lam[-1] > 0, w
+            # the exact value to leading order: H ≈ 2 ω² J Ki⁻¹ (B + Kp) Ki⁻¹ Jᵀ
+            lead = 2 * w**2 * J @ np.linalg.solve(Ki, (B + Kp) @ np.linalg.solve(Ki, J.T).real)
+            assert np.abs(H - lead).max() <= 1e-3 * np.abs(lead).max(), w
+
+
+@pytest.mark.parametrize("q", CONFIGS)
 def test_damping_force_admittance_against_eq38(q):
     """(38) with 𝒟 = D J J̃⁻¹ (40) for several R (P = JᵀDJ does not depend on R), and
     𝒟 = Rᵀ D̃ (43) with D̃ = d̃ I."""

@@ -721,9 +721,9 @@ def check_omega(sweep, ds, o):
     return []
 
 
-# Known fault (issue 23, left open): damping_force with (43) at kp = 448 is called non-passive at
-# 6 of 512 points of the CI sweep where the oracle's inf ν is 0 (structural zeros, index -3e-16).
-_KNOWN = {"damping_force_eq43": "issue 23: 6 of 512 points at kp = 448 wrongly non-passive (not yet fixed)"}
+# Known faults: none (issue 23: damping_force (43) was called non-passive at slow stable poles,
+# -7.7e-6 beside -2.4e4, that a pole tolerance of 1e-9 x |λ|max put on the axis).
+_KNOWN: dict = {}
 
 
 @pytest.mark.parametrize("size", SIZES)

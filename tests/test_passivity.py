@@ -515,8 +515,9 @@ def test_modal_closed_forms_against_numpy():
 
 
 def test_closed_form_conditions_against_numpy():
-    """(1)-(2) and the ω -> ∞ part of Property 1, with a NumPy oracle: poles in Re s < 0,
-    residue and Markov parameter Hermitian PSD (to tol relative to their largest entry)."""
+    """(1)-(2) and the ω -> ∞ part of Property 1, with a NumPy oracle: poles in Re s < 0
+    (beyond POLE_RTOL x the largest |pole|), residue and Markov parameter Hermitian PSD (to
+    tol relative to their largest entry)."""
     rng = np.random.default_rng(SEED + 201)
     tol = 1e-9
 
@@ -544,6 +545,10 @@ def test_closed_form_conditions_against_numpy():
         (np.array([-1.0, -2.0, -3.0]), np.diag([1.0, 1.0, -1e-12]), eye, True),  # within tol
         (np.array([-1.0, -2.0, -3.0]), eye, eye + np.triu(np.full((3, 3), 1e-6), 1), False),
         (np.array([-1.0, -2.0, -3.0]), np.zeros((3, 3)), eye, True),
+        # a slow stable pole beside a fast one, either side of POLE_RTOL x 2e4 = 2e-8
+        (np.array([-2e4, -2.0, -7.7e-6]), eye, eye, True),
+        (np.array([-2e4, -2.0, -2.1e-8]), eye, eye, True),
+        (np.array([-2e4, -2.0, -1.9e-8]), eye, eye, False),
     ]
     P = np.concatenate([poles, np.stack([e[0] for e in extra])]).astype(complex)
     R = np.concatenate([K0, np.stack([e[1] for e in extra])]).astype(complex)
@@ -551,7 +556,7 @@ def test_closed_form_conditions_against_numpy():
     got = np.asarray(jax.jit(jax.vmap(lambda p, r, k: pas.closed_form_conditions(p, r, k, tol)))(P, R, K))
     for i in range(len(P)):
         scale = max(1.0, np.max(np.abs(P[i])))
-        oracle = bool(np.all(P[i].real < -tol * scale) and herm_psd(R[i]) and herm_psd(K[i]))
+        oracle = bool(np.all(P[i].real < -pas.POLE_RTOL * scale) and herm_psd(R[i]) and herm_psd(K[i]))
         assert got[i] == oracle, i
     for i, e in enumerate(extra):
         assert got[len(cases) + i] == e[3], i

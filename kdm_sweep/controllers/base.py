@@ -138,9 +138,23 @@ class Controller(abc.ABC):
         """``(poles, K0, lim s Y)``: the finite poles other than ``s = 0``, the residue at
         the PI pole ``s = 0`` and the first Markov parameter (SPEC §4)."""
 
+    def hermitian(self, w, p: Point):
+        """``H(ω) = Y(jω) + Y(jω)ᴴ`` (SPEC §4) at one real ω. Default: from
+        :meth:`admittance`. A kind whose ``H`` has a product form free of the cancellation
+        of ``Y + Yᴴ`` (where ``|H| << |Y|``, e.g. ``O(ω)`` below the PI corner) gives it here."""
+        return pas.hermitian_part(self.admittance(1j * w, p))
+
     def passivity_reference(self, p: Point, omega):
-        """``(passivity_index, passivity_omega, passive)`` by ``eigvalsh`` of ``H(ω)``."""
-        return pas.reference_verdict(lambda s: self.admittance(s, p), self.closed_forms(p), omega, self.tol)
+        """``(passivity_index, passivity_omega, passive)`` by ``eigvalsh`` of :meth:`hermitian`."""
+        nu, _ = self._nu_reference(p)(omega)
+        index, where = pas.grid_index(nu, omega)
+        return index, where, pas.property1(*self.closed_forms(p), index, self.tol)
+
+    def _nu_reference(self, p: Point):
+        def nu(w):
+            H = jax.vmap(lambda x: self.hermitian(x, p))(w)
+            return pas.normalized_min_eig(H), jnp.ones(w.shape, bool)
+        return nu
 
     def passivity(self, p: Point, omega):
         """``(passivity_index, passivity_omega, passive, verified)``: the sweep's kernel.
@@ -156,7 +170,7 @@ class Controller(abc.ABC):
     def nu_function(self, p: Point, fast: bool = True):
         """``ω (array) -> (ν(ω), verified)``. Default: ``eigvalsh`` (always verified); a
         kind with a certified fast path returns it for ``fast``."""
-        return exact.reference_nu(lambda s: self.admittance(s, p))
+        return self._nu_reference(p)
 
     def passivity_refined(self, p: Point, omega, plan: exact.IndexPlan, fast: bool = True):
         """``(index_grid, ω_grid, passive_grid, index, ω at the index, verified)``: the grid

@@ -16,6 +16,7 @@ Assumption 1; the PI integral of ``ε_q̇`` is ``-Δq``, ``x = [Δq; q̇]``::
 
 from __future__ import annotations
 
+import jax
 import jax.numpy as jnp
 
 from ..numerics import hurwitz
@@ -24,7 +25,7 @@ from ..physics import passivity as pas
 from ..physics.admittance import pi_realisation, quadratic_poles
 from .base import Controller, Point
 
-__all__ = ["Velocity", "velocity_admittance", "velocity_poles", "velocity_markov", "velocity_state_matrix",
+__all__ = ["Velocity", "velocity_admittance", "velocity_hermitian", "velocity_poles", "velocity_markov", "velocity_state_matrix",
            "velocity_pencil_lists",
            "velocity_closed_forms", "velocity_passivity"]
 
@@ -32,6 +33,18 @@ __all__ = ["Velocity", "velocity_admittance", "velocity_poles", "velocity_markov
 def velocity_admittance(s, J, M, B, Kp, Ki):
     """``Y_v(s) = J [I + Y_r C]^-1 Y_r J^T = J (M s + B + Kp + Ki/s)^-1 J^T`` (16), (18)."""
     return J @ jnp.linalg.solve(s * M + B + Kp + Ki / s, J.T)
+
+
+def velocity_hermitian(w, J, M, B, Kp, Ki):
+    """``H(ω) = Xᴴ (Z + Zᴴ) X`` with ``Z = jωM + B + Kp + Ki/(jω)``, ``X = Z⁻ᴴ Jᵀ``: ``Y_v + Y_vᴴ``
+    of (16) without its cancellation (``Z + Zᴴ = (B + Kp) + (B + Kp)ᵀ`` for symmetric ``M``,
+    ``Ki``, so ``H ⪰ 0`` by construction; the ``Y + Yᴴ`` route loses ``|Y|/|H| ~ 1/ω``
+    digits as ω -> 0 and fakes ``ν ~ -1e-9`` at 1e-6 rad/s)."""
+    Z = 1j * w * M + B + Kp + Ki / (1j * w)
+    D = (B + Kp) + (B + Kp).T + 1j * w * (M - M.T) - 1j / w * (Ki - Ki.T)
+    X = jnp.linalg.solve(jnp.conj(Z.T), J.T)
+    H = jnp.conj(X.T) @ D @ X
+    return 0.5 * (H + jnp.conj(H.T))
 
 
 def velocity_poles(M, B, Kp, Ki):
@@ -71,8 +84,9 @@ def velocity_closed_forms(J, M, B, Kp, Ki):
 
 def velocity_passivity(J, M, B, Kp, Ki, omega, tol=pas.DEFAULT_TOL):
     """``(index, ω, passive)`` of ``Y_v`` (16) (Prop. 1: always passive)."""
-    return pas.reference_verdict(lambda s: velocity_admittance(s, J, M, B, Kp, Ki),
-                                 velocity_closed_forms(J, M, B, Kp, Ki), omega, tol)
+    nu = pas.normalized_min_eig(jax.vmap(lambda w: velocity_hermitian(w, J, M, B, Kp, Ki))(omega))
+    index, where = pas.grid_index(nu, omega)
+    return index, where, pas.property1(*velocity_closed_forms(J, M, B, Kp, Ki), index, tol)
 
 
 class Velocity(Controller):
@@ -86,6 +100,9 @@ class Velocity(Controller):
 
     def closed_forms(self, p: Point):
         return velocity_closed_forms(p.J, p.M, p.B, p.Kp, p.Ki)
+
+    def hermitian(self, w, p: Point):
+        return velocity_hermitian(w, p.J, p.M, p.B, p.Kp, p.Ki)
 
     def realisation(self, p: Point):
         """``ε = -q̇``: ``M q̈ = -(B + Kp) q̇ + Ki z + Jᵀ u``, ``ż = -q̇``, ``v = J q̇`` (16)."""

@@ -24,10 +24,11 @@ import jax.numpy as jnp
 from ..numerics import ties
 from ..numerics.smallmat import positive_definite
 
-__all__ = ["DEFAULT_TOL", "hermitian_part", "normalized_min_eig", "nu_curve", "hermitian_psd",
+__all__ = ["DEFAULT_TOL", "POLE_RTOL", "hermitian_part", "normalized_min_eig", "nu_curve", "hermitian_psd",
            "closed_form_conditions", "property1", "grid_index", "reference_verdict", "positive_definite"]
 
 DEFAULT_TOL = 1e-9
+POLE_RTOL = 1e-12  # a pole with |Re λ| <= this max(1, |λ|max) is on the imaginary axis (rounding)
 
 
 def hermitian_part(Y):
@@ -61,9 +62,14 @@ def hermitian_psd(K, tol=DEFAULT_TOL):
 def closed_form_conditions(poles, residue0, markov, tol=DEFAULT_TOL):
     """Conditions (1)-(2) of Property 1 and its ω -> ∞ part (SPEC §4): every finite pole
     other than ``s = 0`` in ``Re s < 0``; the residue at ``s = 0`` and the first Markov
-    parameter Hermitian PSD."""
+    parameter Hermitian PSD (to ``tol``).
+
+    A pole is on the axis where ``|Re λ| <= POLE_RTOL · max(1, |λ|max)``: the rounding of a
+    computed eigenvalue is absolute, ``~ eps ‖A‖ κ(λ)``, so the bound allows κ up to ~1e4.
+    A slow stable pole (``-7.7e-6`` next to ``-2.4e4``: (43) with ``SJ`` nearly singular)
+    is not on the axis; ``tol · |λ|max`` (1e-9 relative) called it so."""
     scale = jnp.maximum(1.0, jnp.max(jnp.abs(poles)))
-    poles_ok = jnp.all(jnp.real(poles) < -tol * scale)  # none on the axis but s = 0
+    poles_ok = jnp.all(jnp.real(poles) < -POLE_RTOL * scale)  # none on the axis but s = 0
     return poles_ok & hermitian_psd(residue0, tol) & hermitian_psd(markov, tol)
 
 
