@@ -38,6 +38,20 @@ def test_all_selections_counts():
 def test_axis_forms():
     np.testing.assert_allclose(axis_values([1, 2.5], "a"), [1, 2.5])
     np.testing.assert_allclose(axis_values({"start": 1, "stop": 100, "num": 3, "spacing": "log"}, "a"), [1, 10, 100])
+    np.testing.assert_allclose(axis_values({"start": 2.0, "stop": 2.0, "num": 1}, "a"), [2.0])
+    np.testing.assert_allclose(axis_values([3.0, 1.0, 2.0], "a"), [3.0, 1.0, 2.0])  # order kept
+
+
+@pytest.mark.parametrize("spec, expected", [
+    ([1.0, 2.0, 1.0], "axes.x[2]: duplicate value 1.0 (already at [0])"),
+    ({"start": 1.0, "stop": 1.0, "num": 2}, "axes.x: duplicate value 1.0: start == stop with num = 2"),
+    ({"start": 0.0, "stop": 1.0, "num": 10**8}, "axes.x.num: 100000000 values, over the limit of 1000000 per axis"),
+    ({"start": 0.0, "stop": 2e6, "num": 3}, "axes.x.stop: out of range: |value| must be <= 1e6 rad or m (joint)"),
+])
+def test_axis_limits(spec, expected):
+    with pytest.raises(ConfigError) as e:
+        axis_values(spec, "axes.x")
+    assert str(e.value).startswith(expected)
 
 
 @pytest.mark.parametrize("repl, expected", [

@@ -5,6 +5,12 @@ The generic tables are parsed here; ``[robot]`` by the robot model's class and
 (:mod:`kdm_sweep.robots`, :mod:`kdm_sweep.controllers`). Every problem raises
 :class:`ConfigError` naming its key path, e.g. ``axes.ki[2]: must be > 0``. Nothing
 here touches the disk but the read.
+
+Limits (besides the per-key number ranges and text lengths of :mod:`kdm_sweep.io.keys`):
+a sweep file is at most :data:`MAX_SWEEP_BYTES` (checked before it is parsed; comments
+count), a leading UTF-8 byte-order mark is ignored, an axis has at most
+:data:`MAX_AXIS_POINTS` values (a range's ``num`` is checked before anything of that size
+is allocated) and no value twice.
 """
 
 from __future__ import annotations
@@ -12,6 +18,8 @@ from __future__ import annotations
 import hashlib
 import itertools
 import math
+import os
+import stat
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -19,11 +27,16 @@ from typing import Any
 
 import numpy as np
 
+from . import keys
 from .keys import ConfigError, boolean, check_keys, integer, number, string
 
 __all__ = ["SweepConfig", "ConfigError", "parse_sweep", "load_sweep", "axis_values", "selection_label",
            "all_selections", "selection_matrix", "COMPONENTS", "IDENTITY_LABEL", "GAIN_AXES", "SCHEMA_VERSION",
-           "ATLAS_FLAGS"]
+           "ATLAS_FLAGS", "MAX_SWEEP_BYTES", "MAX_AXIS_POINTS"]
+
+MAX_SWEEP_BYTES = 1_000_000  # 1 MB: the shipped sweeps are < 3 kB; the text is stored in every result
+MAX_AXIS_POINTS = 10**6  # values per axis (an explicit list or a range's num): two such axes parse in < 100 MB
+_BOM = "\ufeff"
 
 SCHEMA_VERSION = 1
 COMPONENTS = ("fx", "fy", "fz", "mx", "my", "mz")
@@ -89,21 +102,31 @@ class SweepConfig:
 
 
 def axis_values(spec, path, positive=False) -> np.ndarray:
-    """An axis: a non-empty list, or ``{start, stop, num, spacing = "linear"|"log"}``."""
+    """An axis: a non-empty list, or ``{start, stop, num, spacing = "linear"|"log"}``, of
+    at most :data:`MAX_AXIS_POINTS` distinct values, each in its key's range
+    (:data:`kdm_sweep.io.keys.QUANTITY_LIMITS`)."""
     from .keys import vector
 
     if isinstance(spec, list):
         if not spec:
             raise ConfigError(path, "empty axis")
+        if len(spec) > MAX_AXIS_POINTS:
+            raise ConfigError(path, f"{len(spec)} values, over the limit of {MAX_AXIS_POINTS} per axis")
         vals = vector(spec, path, positive=positive)
+        _no_duplicates(vals, path)
     elif isinstance(spec, dict):
         check_keys(spec, path, ("start", "stop", "num", "spacing"), ("start", "stop", "num"))
-        start = number(spec["start"], f"{path}.start")
-        stop = number(spec["stop"], f"{path}.stop")
+        start = number(spec["start"], f"{path}.start", positive=positive)
+        stop = number(spec["stop"], f"{path}.stop", positive=positive)
         num = integer(spec["num"], f"{path}.num")
         if num < 1:
             raise ConfigError(f"{path}.num", "empty axis (num must be >= 1)")
+        if num > MAX_AXIS_POINTS:  # before linspace/logspace allocate num values
+            got = str(num) if num < 10**18 else f"a {len(str(num))}-digit number of"
+            raise ConfigError(f"{path}.num", f"{got} values, over the limit of {MAX_AXIS_POINTS} per axis")
         spacing = string(spec.get("spacing", "linear"), f"{path}.spacing", ("linear", "log"))
+        if num > 1 and start == stop:
+            raise ConfigError(path, f"duplicate value {start!r}: start == stop with num = {num} (use num = 1)")
         if spacing == "log":
             if start <= 0 or stop <= 0:
                 raise ConfigError(path, "log spacing needs start > 0 and stop > 0")
@@ -112,9 +135,27 @@ def axis_values(spec, path, positive=False) -> np.ndarray:
             vals = np.linspace(start, stop, num)
         if positive and np.any(vals <= 0):
             raise ConfigError(path, "must be > 0")
+        same = np.flatnonzero(vals[1:] == vals[:-1])  # a range is monotonic: a repeat is a neighbour
+        if same.size:
+            raise ConfigError(path, f"duplicate value {float(vals[same[0]])!r} (start = {start!r}, stop = {stop!r}: "
+                                    f"too close for num = {num})")
     else:
         raise ConfigError(path, f"must be a list or a {{start, stop, num}} table, got {type(spec).__name__}")
-    return vals.astype(np.float64)
+    return np.asarray(vals, dtype=np.float64)
+
+
+def _no_duplicates(vals: np.ndarray, path: str) -> None:
+    """Refuse a list axis that holds a value twice (a coordinate must name one point), at
+    the index of the first repeat."""
+    if len(vals) < 2:
+        return
+    _, first_at, which = np.unique(vals, return_index=True, return_inverse=True)
+    repeats = np.flatnonzero(first_at[which] != np.arange(len(vals)))
+    if not repeats.size:
+        return
+    i = int(repeats[0])  # the first repeat in file order
+    first = int(first_at[which[i]])
+    raise ConfigError(f"{path}[{i}]", f"duplicate value {float(vals[i])!r} (already at [{first}])")
 
 
 def selection_label(components) -> str:
@@ -177,17 +218,24 @@ def parse_sweep(text: str, source: str = "<sweep>") -> SweepConfig:
     """Validate the TOML text of a sweep file into a :class:`SweepConfig`."""
     from .. import controllers, robots
 
+    _check_size(len(text.encode("utf-8", "surrogatepass")) if 4 * len(text) > MAX_SWEEP_BYTES else len(text), source)
+    if text.startswith(_BOM):  # a UTF-8 byte-order mark (Windows editors write one): not part of the TOML
+        text = text[len(_BOM):]
     try:
         doc = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ConfigError("", f"{source}: malformed TOML: {e}") from None
+    except ValueError:  # Python refuses integer literals of more than 4300 digits
+        raise ConfigError("", f"{source}: malformed TOML: an integer literal too long to read") from None
+    except RecursionError:
+        raise ConfigError("", f"{source}: malformed TOML: arrays or tables nested too deeply") from None
     check_keys(doc, "", TABLES, ("schema", "robot", "controller", "axes"))
     schema = integer(doc["schema"], "schema")
     if schema > SCHEMA_VERSION:
         raise ConfigError("schema", f"version {schema} is from the future; this kdm_sweep reads up to {SCHEMA_VERSION}")
     if schema < 1:
         raise ConfigError("schema", f"unknown version {schema}")
-    name = string(doc.get("name", Path(source).stem), "name")
+    name = string(doc["name"], "name") if "name" in doc else Path(source).stem[:keys.MAX_TEXT_LENGTH]
 
     rt = _table(doc["robot"], "robot", "model")
     source_dir = Path(source).parent if source != "<sweep>" else None
@@ -256,13 +304,40 @@ def parse_sweep(text: str, source: str = "<sweep>") -> SweepConfig:
                        stiffness=stiffness, omega=omega, exact_passivity=exact, chunk_size=chunk, atlas=atlas, source=source, **env_vals)
 
 
+def _check_size(size: int | None, source) -> None:
+    """A sweep text of ``size`` bytes (None: more than the limit, of unknown size) is refused
+    past :data:`MAX_SWEEP_BYTES`."""
+    if size is None or size > MAX_SWEEP_BYTES:
+        got = f"{size / 1e6:.3g} MB" if size is not None else f"more than {MAX_SWEEP_BYTES} bytes read"
+        raise ConfigError("", f"{source}: sweep file too large ({got}); the limit is "
+                              f"{MAX_SWEEP_BYTES / 1e6:g} MB ({MAX_SWEEP_BYTES} bytes), comments included")
+
+
 def load_sweep(path) -> SweepConfig:
-    """Read and validate a sweep file."""
+    """Read and validate a sweep file: at most :data:`MAX_SWEEP_BYTES` (checked before it
+    is read in full), UTF-8 with or without a byte-order mark."""
     p = Path(path)
     try:
-        text = p.read_text(encoding="utf-8")
+        with open(p, "rb") as f:
+            st = os.fstat(f.fileno())
+            if stat.S_ISREG(st.st_mode):
+                _check_size(st.st_size, path)
+            data = f.read(MAX_SWEEP_BYTES + 1)  # a device or pipe has no size: read one byte past the limit
     except FileNotFoundError:
         raise ConfigError("", f"{path}: no such file") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise ConfigError("", f"{path}: cannot read: {e}") from None
+    except IsADirectoryError:
+        raise ConfigError("", f"{path}: is a directory, not a sweep file") from None
+    except OSError as e:
+        raise ConfigError("", f"{path}: cannot read: {e.strerror or e}") from None
+    if len(data) > MAX_SWEEP_BYTES:
+        _check_size(None, path)
+    if data.startswith((b"\xff\xfe", b"\xfe\xff")):
+        raise ConfigError("", f"{path}: the file is UTF-16 (it starts with a UTF-16 byte-order mark); "
+                              "save it as UTF-8")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        line = data.count(b"\n", 0, e.start) + 1
+        raise ConfigError("", f"{path}: not UTF-8 text (byte 0x{data[e.start]:02x} on line {line}); "
+                              "save it as UTF-8") from None
     return parse_sweep(text, str(p))
