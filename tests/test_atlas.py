@@ -3,10 +3,10 @@
 One small mc2e sweep with every extra (kdm_sweep.extras: frequency curves, Prop. 2
 plane, finder, Experiments 1-3) is run once per module; the files without extras,
 without the closed loop or without passivity are copies of it with those datasets
-deleted. Two plots are compared with baseline images (tests/baseline/): with
-``--mpl`` by pytest-mpl, and without it (plain ``pytest``, as CI runs) by an explicit
-``matplotlib.testing.compare.compare_images`` in the test itself. Regenerate the
-baselines with ``pytest tests/test_atlas.py -k image --mpl-generate-path=tests/baseline``.
+deleted. Two plots are compared with baseline images (tests/baseline/) by
+``matplotlib.testing.compare.compare_images`` (no pytest plugin: the suite runs with
+``--strict-markers``). To regenerate a baseline, save the test's figure as its
+``_compare`` does, into tests/baseline/.
 """
 
 import hashlib
@@ -288,18 +288,10 @@ def test_atlas_imports_neither_jax_nor_matplotlib():
 # ------------------------------------------------------------------ image comparison
 IMAGE_TOL = 2.0  # RMS, on 0-255 grey levels
 SAVEFIG = {"dpi": 80}
-IMAGE = dict(baseline_dir="baseline", style="default", remove_text=True, tolerance=IMAGE_TOL, savefig_kwargs=SAVEFIG)
-
-
-def _pytest_mpl_active(config):
-    return bool(config.getoption("--mpl", default=False)
-                or config.getoption("--mpl-generate-path", default=None))
-
 
 def _compare(request, tmp_path, fig, name):
-    """pytest-mpl compares only under ``--mpl``; without it, compare here the way it would."""
-    if _pytest_mpl_active(request.config):
-        return
+    """The figure against ``tests/baseline/NAME`` by matplotlib's own image comparison
+    (ticks and titles removed, RMS of grey levels <= IMAGE_TOL)."""
     from matplotlib.testing.compare import compare_images
     from matplotlib.testing.decorators import remove_ticks_and_titles
 
@@ -307,7 +299,7 @@ def _compare(request, tmp_path, fig, name):
     out = tmp_path / name
     fig.savefig(out, metadata={"Software": None}, **SAVEFIG)
     baseline = BASELINE / name
-    assert baseline.exists(), f"missing baseline {baseline}; generate it with --mpl-generate-path=tests/baseline"
+    assert baseline.exists(), f"missing baseline {baseline}"
     err = compare_images(str(baseline), str(out), tol=IMAGE_TOL)
     assert err is None, err
 
@@ -334,21 +326,17 @@ def _prop2_data():
     return sigma, ratio, numeric, analytic
 
 
-@pytest.mark.mpl_image_compare(filename="passivity_panel.png", **IMAGE)
 def test_passivity_panel_image(request, tmp_path):
     x, y, nu, mask, verdict = _panel_data()
     with matplotlib.style.context("default", after_reset=True):
         fig = passivity_panel_figure(x, y, nu, mask, verdict=verdict, title="S = {fx,fy,fz}")
     _compare(request, tmp_path, fig, "passivity_panel.png")
-    return fig
 
 
-@pytest.mark.mpl_image_compare(filename="prop2_plane.png", **IMAGE)
 def test_prop2_plane_image(request, tmp_path):
     with matplotlib.style.context("default", after_reset=True):
         fig = prop2_plane_figure(*_prop2_data())
     _compare(request, tmp_path, fig, "prop2_plane.png")
-    return fig
 
 
 # ------------------------------------------------------------------ colour scales
