@@ -203,7 +203,7 @@ def worst_points(res: AtlasData):
         k = np.unravel_index(ties.first_min(v), v.shape)  # ties: the first in C order
         where = {d: float(res.coords[d][k[i]]) for i, d in enumerate(dims)}
         w = float(om[0][s][k]) if om is not None and not om[1][s][k] else None
-        out.append((float(v[k]), where, w, k))
+        out.append((float(np.min(v)), where, w, k))  # the least value; k by the tie rule
     return out
 
 

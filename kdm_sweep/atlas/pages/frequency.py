@@ -74,7 +74,7 @@ def _frequency_page(fig, res, chunk, slots, worst):
             continue
         nu = nu_d[si]
         i_min = ties.first_min(nu)
-        w_min, nu_min, src = float(om[i_min]), float(nu[i_min]), "grid argmin of ν"
+        w_min, nu_min, src = float(om[i_min]), float(np.min(nu)), "grid argmin of ν"
         if worst is not None and worst[si] is not None and worst[si][2] is not None:
             w_min, nu_min, src = worst[si][2], worst[si][0], "passivity_omega"
         ax1.axhline(0.0, color="0.5", lw=0.7, zorder=1)
