@@ -374,13 +374,13 @@ BAD = {
                                    '<limit lower="-1" upper="1" effort="1" velocity="1"/></joint></robot>',
                                    {"joints": ["j", "k"]}, "robot.joints[1]: joint 'k' is not on the chain"),
     "non-finite origin": (f'<robot name="x">{GOOD_LINKS}{NAN_JOINT}</robot>', {},
-                          "joint 'j': origin or axis is not finite"),
+                          "joint 'j': origin xyz=\"nan 0 0\" must be finite"),
     "duplicate joint names": (f'<robot name="x">{GOOD_LINKS}<link name="c"/>{GOOD_JOINT}{TWIN_JOINT}</robot>', {},
                               "two joints share a name"),
     "joints off the tree (a cycle)": (f'<robot name="x">{GOOD_LINKS}<link name="c"/><link name="d"/>{GOOD_JOINT}'
                                       '<joint name="k" type="fixed"><parent link="c"/><child link="d"/></joint>'
                                       '<joint name="l" type="fixed"><parent link="d"/><child link="c"/></joint></robot>',
-                                      {}, "not connected to the root"),
+                                      {}, "joint 'l' closes a loop (2 joints: k, l)"),
     "active joint moves no mass": (f'<robot name="x"><link name="a"/><link name="b"/>{GOOD_JOINT}</robot>', {},
                                    "robot.joints[0]: joint 'j' moves no link with mass"),
     "floating joint": (f'<robot name="x">{GOOD_LINKS}<link name="c"/>{GOOD_JOINT}'

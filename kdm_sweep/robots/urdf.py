@@ -19,12 +19,28 @@ inertial ``<origin>``) is lumped into the rigid *segment* it moves with (the lin
 the same active joint, parallel-axis theorem), and ``M(q) = Σ_k m_k Jv_kᵀ Jv_k + Jω_kᵀ
 R_k I_k R_kᵀ Jω_k`` over segments (the composite sum of ``serial``), plus an optional
 ``armature`` (reflected rotor inertia, which URDF cannot express) on the diagonal.
+
+Bounds (each refused with one line at ``robot.urdf``, exit 2, before any work): a file of
+at most 16 MB (:data:`MAX_URDF_BYTES`; ``KDM_SWEEP_MAX_URDF_BYTES`` sets another), a
+regular file (not a directory or a device), no external entity, at most 100,000 links and
+100,000 joints, origins (joints' and centres of mass) within ±1e6 m, axes finite and
+non-zero, masses in [0, 1e6] kg, inertia entries within ±1e6 kg m², one tree (a joint
+that closes a loop is named). Parsing and tree walks are linear in the file's size, and a
+message shows a count and the first few names, never all of them.
 """
 
 from __future__ import annotations
 
+import contextlib
+import difflib
+import gc
 import hashlib
 import io
+import math
+import os
+import re
+import stat
+import warnings
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
@@ -37,11 +53,24 @@ from ..io import keys as K
 from ..physics.kinematics import pose_jacobians
 from .base import Robot
 
-__all__ = ["URDF", "UrdfJoint", "UrdfLink", "shipped", "load_description"]
+__all__ = ["URDF", "UrdfJoint", "UrdfLink", "shipped", "load_description", "max_urdf_bytes", "MAX_URDF_BYTES",
+           "MAX_URDF_BYTES_ENV", "MAX_LINKS", "MAX_JOINTS_IN_FILE", "MAX_LENGTH", "MAX_MASS", "MAX_INERTIA"]
 
 MOVABLE = ("revolute", "continuous", "prismatic")
 SUPPORTED = MOVABLE + ("fixed",)
 DESCRIPTIONS = "descriptions"  # package folder of the shipped robot files
+
+MAX_URDF_BYTES = 16_000_000  # 16 MB: a 100,000-link file is about 14 MB
+MAX_URDF_BYTES_ENV = "KDM_SWEEP_MAX_URDF_BYTES"
+MAX_LINKS = 100_000  # <link> elements in a file
+MAX_JOINTS_IN_FILE = 100_000  # <joint> elements in a file
+MAX_LENGTH = 1e6  # m: largest |x| of an origin (a joint's or a centre of mass's)
+MAX_MASS = 1e6  # kg
+MAX_INERTIA = 1e6  # kg m²: largest |entry| of a link's inertia tensor
+SHOWN_CHARS = 60  # longest name echoed in a message
+SHOWN_PATH_CHARS = 120  # longest path echoed in a message (its end)
+SHOWN_NAMES = 5  # names listed in a message, then "…"
+INERTIA_ATTRS = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
 
 
 @dataclass(frozen=True)
@@ -74,88 +103,439 @@ def shipped() -> dict[str, Path]:
     return {Path(str(p)).stem: Path(str(p)) for p in root.iterdir() if str(p).endswith(".urdf")}
 
 
+# ---- messages: one short line, whatever the file holds -------------------------
+
+def _shown(v, width=SHOWN_CHARS) -> str:
+    """``v`` for a message: at most ``width`` characters, control characters escaped, so
+    that a 10 MB name or one with a newline still gives one short line."""
+    s = str(v)
+    cut = len(s) > width
+    s = "".join(c if c.isprintable() else repr(c)[1:-1] for c in s[:width])
+    return f"{s}... ({len(str(v)):,} characters)" if cut else s
+
+
+def _where(p) -> str:
+    """A path for a message: its last :data:`SHOWN_PATH_CHARS` characters (the file name is
+    at the end), control characters escaped."""
+    s = str(p)
+    s = s if len(s) <= SHOWN_PATH_CHARS else "…" + s[-(SHOWN_PATH_CHARS - 1):]
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in s)
+
+
+def _q(name) -> str:
+    """A name quoted for a message (:func:`_shown`)."""
+    return f"'{_shown(name)}'"
+
+
+def _few(names, count=None) -> str:
+    """The first :data:`SHOWN_NAMES` of ``names``, then "…" if there are more (``count``:
+    their number, when ``names`` is an iterator)."""
+    names = list(names) if count is None else names
+    count = len(names) if count is None else count
+    head = [_shown(n) for _, n in zip(range(SHOWN_NAMES), names)]
+    return ", ".join(head) + (", …" if count > SHOWN_NAMES else "")
+
+
+def _g(x) -> str:
+    """A number for a message: 6 significant digits, exponent without '+' or zeros (``1e300``)."""
+    return re.sub(r"e\+?(-?)0*(\d)", r"e\1\2", f"{x:.6g}")
+
+
+def _choice(v, path, choices, what):
+    """``v`` must be one of ``choices`` (a list in file order): the message shows a hint and
+    the first few choices with their count, never all 100,000 link names (``K.string``'s
+    list would)."""
+    if not isinstance(v, str) or len(choices) <= SHOWN_NAMES:
+        return K.string(v, path, choices)
+    if v in set(choices):
+        return v
+    hint = ""
+    if len(v) <= 200 and len(choices) <= 10_000:  # difflib is slow on long words and long lists
+        near = difflib.get_close_matches(v, choices, n=1)
+        hint = f" (did you mean {_q(near[0])}?)" if near else ""
+    raise K.ConfigError(path, f"unknown value {_q(v)}{hint}; choose from {_few(choices)} "
+                        f"({len(choices):,} {what})")
+
+
+# ---- reading the file ------------------------------------------------------------
+
+def max_urdf_bytes() -> int:
+    """The URDF size limit: ``KDM_SWEEP_MAX_URDF_BYTES`` (a finite positive number of bytes,
+    e.g. ``64e6``) or :data:`MAX_URDF_BYTES`; ``ConfigError`` naming the variable otherwise."""
+    raw = os.environ.get(MAX_URDF_BYTES_ENV, "").strip()
+    if not raw:
+        return MAX_URDF_BYTES
+    try:
+        v = float(raw)
+    except ValueError:
+        v = math.nan
+    if not (math.isfinite(v) and v >= 1):
+        raise K.ConfigError(MAX_URDF_BYTES_ENV, f"must be a finite number of bytes >= 1 "
+                            f"(e.g. 64e6), got '{_shown(raw)}'")
+    return int(v)
+
+
+def _kind(mode) -> str:
+    """What a non-regular file is, for a message."""
+    for test, word in ((stat.S_ISDIR, "a directory"), (stat.S_ISCHR, "a character device"),
+                       (stat.S_ISBLK, "a block device"), (stat.S_ISFIFO, "a named pipe"),
+                       (stat.S_ISSOCK, "a socket")):
+        if test(mode):
+            return word
+    return "not a regular file"
+
+
+def _not_regular(p, mode) -> K.ConfigError:
+    kind = _kind(mode)
+    what = "is a directory, not a URDF file" if kind == "a directory" else f"is not a regular file ({kind})"
+    return K.ConfigError("robot.urdf", f"{_where(p)} {what}")
+
+
 def _resolve(name: str, source_dir) -> Path:
+    """The file ``robot.urdf`` names: a path (relative to the sweep file's folder), else a
+    shipped robot; a directory or a device is named as such, not "not found"."""
     p = Path(name).expanduser()
     if not p.is_absolute():
         p = Path(source_dir or ".") / p
-    if p.is_file():
+    try:
+        mode = p.stat().st_mode
+    except (FileNotFoundError, NotADirectoryError, ValueError):
+        mode = None
+    except OSError as e:
+        raise K.ConfigError("robot.urdf", f"cannot read {_where(p)}: {e.strerror or e}") from None
+    if mode is not None and stat.S_ISREG(mode):
         return p
     ships = shipped()
     stem = name[:-5] if name.endswith(".urdf") else name
     if "/" not in name and stem in ships:
         return ships[stem]
-    raise K.ConfigError("robot.urdf", f"file not found: {p} (shipped robots: {', '.join(sorted(ships))})")
+    if mode is not None:
+        raise _not_regular(p, mode)
+    raise K.ConfigError("robot.urdf", f"file not found: {_where(p)} (shipped robots: {', '.join(sorted(ships))})")
+
+
+def _read(path: Path) -> bytes:
+    """The bytes of a regular file of at most :func:`max_urdf_bytes` (checked before reading,
+    and again while reading, in case the file grows)."""
+    limit = max_urdf_bytes()
+    where = _shown(path.name)
+
+    def too_big(size=None):  # size None: it grew past the limit while being read
+        size = "" if size is None else f" {size:,} bytes,"
+        return K.ConfigError("robot.urdf", f"{where} is{size} over the {limit:,}-byte limit for URDF files "
+                             f"(set {MAX_URDF_BYTES_ENV} to raise it)")
+
+    try:
+        mode = os.stat(path).st_mode  # before open(): opening a named pipe would block
+        if not stat.S_ISREG(mode):
+            raise _not_regular(path, mode)
+        with open(path, "rb") as f:
+            size = os.fstat(f.fileno()).st_size
+            if size > limit:
+                raise too_big(size)
+            chunks, got = [], 0  # in pieces: read(limit + 1) would allocate the whole limit
+            while got <= limit:
+                chunk = f.read(min(1 << 20, limit + 1 - got))
+                if not chunk:
+                    break
+                chunks.append(chunk)
+                got += len(chunk)
+            data = b"".join(chunks)
+    except OSError as e:
+        raise K.ConfigError("robot.urdf", f"cannot read {_where(path)}: {e.strerror or e}") from None
+    if len(data) > limit:
+        raise too_big()
+    return data
+
+
+def _xml(data: bytes, where: str):
+    """The root element of well-formed XML with no external entity.
+
+    A first parse resolves no entity and loads no DTD, so that declared external entities
+    (``<!ENTITY c SYSTEM "file:...">``, parameter entities too) are named as such; a
+    second, lxml's default, expands the internal ones under libxml2's amplification limit
+    (billion laughs) and catches what yourdfpy would silently recover from. Nothing is
+    fetched: no network, no DTD."""
+    from lxml import etree
+
+    quiet = dict(resolve_entities=False, load_dtd=False, no_network=True)
+    error = None
+    try:
+        root = etree.fromstring(data, etree.XMLParser(**quiet))
+    except etree.XMLSyntaxError as e:
+        error = e
+        try:  # for its DTD only
+            root = etree.fromstring(data, etree.XMLParser(recover=True, **quiet))
+        except etree.XMLSyntaxError:  # pragma: no cover - recover mode rarely gives up
+            root = None
+    dtd = root.getroottree().docinfo.internalDTD if root is not None else None
+    external = [e for e in dtd.iterentities() if e.system_url] if dtd is not None else []
+    if external:
+        e = external[0]
+        raise K.ConfigError("robot.urdf", f"{where}: external entities are not allowed (entity {_q(e.name)} "
+                            f"refers to {_q(e.system_url)})")
+    if error is None and (dtd is None or next(dtd.iterentities(), None) is None):
+        return root  # no entity declared: the second parse would give the same tree
+    try:
+        if error is not None:
+            raise error
+        return etree.fromstring(data, etree.XMLParser(no_network=True, load_dtd=False))
+    except etree.XMLSyntaxError as e:
+        raise K.ConfigError("robot.urdf", f"{where}: malformed XML: {_shown(e, 200)}") from None
+
+
+def _check_counts(root, where):
+    """At most :data:`MAX_LINKS` links and :data:`MAX_JOINTS_IN_FILE` joints, counted in
+    the XML tree before yourdfpy builds an object for each."""
+    for tag, limit in (("link", MAX_LINKS), ("joint", MAX_JOINTS_IN_FILE)):
+        n = sum(1 for _ in root.iterchildren(tag))
+        if n > limit:
+            raise K.ConfigError("robot.urdf", f"{where}: {n:,} <{tag}> elements, over the limit of {limit:,}")
+
+
+def _diagnose(root) -> str | None:
+    """The first structural fault yourdfpy chokes on, worded for a user (it raises bare
+    KeyError/AttributeError/ValueError); None if none is found."""
+    if root.tag != "robot":
+        return f"the root element is <{_shown(root.tag)}>, not <robot>"
+    if root.get("name") is None:
+        return "<robot> has no 'name' attribute"
+    for tag, required in (("link", ()), ("joint", ("parent", "child"))):
+        for i, el in enumerate(root.iterchildren(tag)):
+            name = el.get("name")
+            if name is None:
+                return f"<{tag}> number {i + 1} has no 'name' attribute"
+            if tag == "joint" and el.get("type") is None:
+                return f"joint {_q(name)} has no 'type' attribute"
+            for sub in required:
+                s = el.find(sub)
+                if s is None or s.get("link") is None:
+                    return f"joint {_q(name)} has no <{sub} link=\"...\"/>"
+            for sub in el.iter("origin", "axis"):
+                for attr in ("xyz", "rpy"):
+                    if sub.get(attr) is not None and _numbers(sub.get(attr)) is None:
+                        return f"{tag} {_q(name)}: <{sub.tag} {attr}=\"{_shown(sub.get(attr))}\"> must be 3 numbers"
+            for sub, attrs in (("mass", ("value",)), ("inertia", INERTIA_ATTRS)):
+                bad = _not_a_number(el.find(f"inertial/{sub}"), attrs)
+                if bad:
+                    return f"{tag} {_q(name)}: {bad}"
+    return None
+
+
+def _not_a_number(el, attrs) -> str | None:
+    """``<tag attr="...">`` for the first of ``attrs`` of ``el`` that is not a number."""
+    for attr in attrs if el is not None else ():
+        v = el.get(attr)
+        if v is not None and _numbers(v, 1) is None:
+            return f"<{el.tag} {attr}=\"{_shown(v)}\"> must be a number"
+    return None
+
+
+def _numbers(text, n=3):
+    """``n`` floats from a space-separated attribute, or None."""
+    try:
+        v = [float(x) for x in text.split()]
+    except ValueError:
+        return None
+    return v if len(v) == n else None
+
+
+def _attr(root, tag, i, path, attr=None, default=""):
+    """The text of attribute ``attr`` of the element at ``path`` under the ``i``-th ``tag``
+    (for a message: what the user wrote, not what NumPy made of it); the element itself
+    when ``attr`` is None."""
+    el = root.findall(tag)[i].find(path)
+    if attr is None:
+        return el
+    return _shown(default if el is None else el.get(attr, default))
 
 
 def load_description(path: Path) -> tuple[str, tuple[UrdfJoint, ...], tuple[UrdfLink, ...]]:
     """(file text, joints, links) of a URDF file; ``ConfigError`` at ``robot.urdf`` when it is
-    not well-formed XML, not a URDF, names unknown links, or has a non-SPD link inertia."""
-    from lxml import etree
-
+    too large, not well-formed XML, has external entities, not a URDF, names unknown links,
+    has more than :data:`MAX_LINKS` links or :data:`MAX_JOINTS_IN_FILE` joints, an origin
+    beyond :data:`MAX_LENGTH`, a zero or non-finite axis, or a mass or inertia out of range."""
     import yourdfpy
 
-    where = path.name
-    try:
-        data = path.read_bytes()
-    except OSError as e:
-        raise K.ConfigError("robot.urdf", f"cannot read {path}: {e.strerror or e}") from None
-    try:
-        etree.fromstring(data)  # the XML declaration, if any, names the encoding
-    except etree.XMLSyntaxError as e:
-        raise K.ConfigError("robot.urdf", f"{where}: malformed XML: {e}") from None
+    where = _shown(path.name)
+    data = _read(path)
+    root = _xml(data, where)
+    _check_counts(root, where)
     text = data.decode("utf-8", errors="replace")  # for the digest and provenance only
-    try:
-        desc = yourdfpy.URDF.load(io.BytesIO(data), build_scene_graph=False, load_meshes=False,
-                                  build_collision_scene_graph=False, load_collision_meshes=False).robot
-    except Exception as e:  # yourdfpy raises bare ValueError/TypeError/KeyError on bad attributes
-        raise K.ConfigError("robot.urdf", f"{where}: not a valid URDF: {e}") from None
+    with np.errstate(all="ignore"), warnings.catch_warnings():  # non-finite values are refused below
+        warnings.simplefilter("ignore", RuntimeWarning)
+        try:
+            desc = yourdfpy.URDF.load(io.BytesIO(data), build_scene_graph=False, load_meshes=False,
+                                      build_collision_scene_graph=False, load_collision_meshes=False).robot
+        except Exception as e:  # yourdfpy raises bare ValueError/TypeError/KeyError on bad attributes
+            why = _diagnose(root) or f"{type(e).__name__}: {_shown(e, 200)}"
+            raise K.ConfigError("robot.urdf", f"{where}: not a valid URDF: {why}") from None
     if not desc.links:
         raise K.ConfigError("robot.urdf", f"{where}: no <link> in the file")
     links, names = [], set()
-    for link in desc.links:
+    for i, link in enumerate(desc.links):
         if link.name in names:
-            raise K.ConfigError("robot.urdf", f"{where}: link '{link.name}' is defined twice")
+            raise K.ConfigError("robot.urdf", f"{where}: link {_q(link.name)} is defined twice")
         names.add(link.name)
-        links.append(_link(link, where))
-    joints, children = [], set()
+        links.append(_link(link, where, lambda *a, i=i: _attr(root, "link", i, *a)))
+    children, joint_names = set(), set()
     for j in desc.joints:
         for end in (j.parent, j.child):
             if end not in names:
-                raise K.ConfigError("robot.urdf", f"{where}: joint '{j.name}' names an unknown link '{end}'")
+                raise K.ConfigError("robot.urdf", f"{where}: joint {_q(j.name)} names an unknown link {_q(end)}")
         if j.child in children:
-            raise K.ConfigError("robot.urdf", f"{where}: link '{j.child}' is the child of two joints")
+            raise K.ConfigError("robot.urdf", f"{where}: link {_q(j.child)} is the child of two joints")
         children.add(j.child)
-        axis = np.asarray(j.axis if j.axis is not None else (1.0, 0.0, 0.0), dtype=float)
-        origin = np.eye(4) if j.origin is None else np.asarray(j.origin, dtype=float)
-        if not (np.all(np.isfinite(axis)) and np.all(np.isfinite(origin))):
-            raise K.ConfigError("robot.urdf", f"{where}: joint '{j.name}': origin or axis is not finite")
-        if j.type in MOVABLE and not np.linalg.norm(axis) > 0:
-            raise K.ConfigError("robot.urdf", f"{where}: joint '{j.name}' has a zero axis")
-        axis = axis / np.linalg.norm(axis) if np.linalg.norm(axis) > 0 else axis
-        joints.append(UrdfJoint(j.name, j.type, j.parent, j.child, tuple(origin.ravel()), tuple(axis),
-                                "" if j.mimic is None else str(j.mimic.joint)))
-    if len({j.name for j in joints}) != len(joints):
-        raise K.ConfigError("robot.urdf", f"{where}: two joints share a name")
-    return text, tuple(joints), tuple(links)
+        if j.name in joint_names:
+            raise K.ConfigError("robot.urdf", f"{where}: two joints share a name: {_q(j.name)}")
+        joint_names.add(j.name)
+    origins, axes = _joint_values(desc.joints, where, root)
+    joints = tuple(UrdfJoint(j.name, j.type, j.parent, j.child, tuple(o), tuple(a),
+                             "" if j.mimic is None else str(j.mimic.joint))
+                   for j, o, a in zip(desc.joints, origins.reshape(-1, 16).tolist(), axes.tolist()))
+    return text, joints, tuple(links)
 
 
-def _link(link, where) -> UrdfLink:
+def _joint_values(joints, where, root):
+    """(origins (N, 4, 4), unit axes (N, 3)) of the joints, checked in one pass of NumPy:
+    origin translations finite and within ±:data:`MAX_LENGTH`, rotations finite, axes of 3
+    finite numbers and non-zero for a movable joint (a fixed joint's axis is unused)."""
+    n = len(joints)
+    O = np.empty((n, 4, 4))
+    A = np.empty((n, 3))
+    for i, j in enumerate(joints):
+        O[i] = np.eye(4) if j.origin is None else j.origin
+        a = np.asarray((1.0, 0.0, 0.0) if j.axis is None else j.axis, dtype=float)
+        if a.shape != (3,):
+            raise K.ConfigError("robot.urdf", f"{where}: joint {_q(j.name)}: axis xyz="
+                                f"\"{_attr(root, 'joint', i, 'axis', 'xyz', '')}\" must be 3 numbers")
+        A[i] = a
+    if n == 0:
+        return O, A
+    t, R = O[:, :3, 3], O[:, :3, :3]
+    movable = np.isin([j.type for j in joints], MOVABLE)
+    with np.errstate(all="ignore"):
+        scale = np.abs(A).max(axis=1, keepdims=True)
+        bad = {"xyz nf": ~np.isfinite(t).all(axis=1), "xyz big": (np.abs(t) > MAX_LENGTH).any(axis=1),
+               "rpy": ~np.isfinite(R).all(axis=(1, 2)), "axis nf": ~np.isfinite(A).all(axis=1),
+               "axis 0": (scale[:, 0] == 0) & movable}
+    anything = np.logical_or.reduce(list(bad.values()))
+    if anything.any():
+        i = int(np.flatnonzero(anything)[0])
+        name = _q(joints[i].name)
+        xyz = _attr(root, "joint", i, "origin", "xyz", "0 0 0")
+        if bad["xyz nf"][i]:
+            why = f"origin xyz=\"{xyz}\" must be finite"
+        elif bad["xyz big"][i]:
+            why = f"origin xyz=\"{xyz}\" is out of range: each |x| must be <= {_g(MAX_LENGTH)} m"
+        elif bad["rpy"][i]:
+            why = f"origin rpy=\"{_attr(root, 'joint', i, 'origin', 'rpy', '0 0 0')}\" must be finite"
+        elif bad["axis nf"][i]:
+            why = f"axis xyz=\"{_attr(root, 'joint', i, 'axis', 'xyz', '1 0 0')}\" must be finite"
+        else:
+            why = f"axis xyz=\"{_attr(root, 'joint', i, 'axis', 'xyz', '1 0 0')}\" is zero: a {joints[i].type} " \
+                  "joint needs a direction"
+        raise K.ConfigError("robot.urdf", f"{where}: joint {name}: {why}")
+    with np.errstate(all="ignore"):  # scaled first: a huge or tiny axis normalises without overflow
+        unit = np.where(scale > 0, A / np.where(scale > 0, scale, 1.0), 0.0)
+        norm = np.linalg.norm(unit, axis=1, keepdims=True)
+        unit = np.where(norm > 0, unit / np.where(norm > 0, norm, 1.0), 0.0)
+        for i in np.flatnonzero(movable):  # a / |a| as before, to the bit, unless |a| over- or underflows
+            n_i = np.linalg.norm(A[i])
+            if math.isfinite(n_i) and n_i > 0:
+                unit[i] = A[i] / n_i
+    return O, unit
+
+
+def _link(link, where, raw) -> UrdfLink:
+    """A link's inertial values, refused when out of range: mass in [0, :data:`MAX_MASS`],
+    inertia entries finite with |I_ij| <= :data:`MAX_INERTIA` and SPD (when there is any
+    mass or inertia), the centre of mass within ±:data:`MAX_LENGTH`. ``raw(path, attr,
+    default)`` gives the attribute text under the link's element for a message (the element
+    itself without ``attr``)."""
     inert = link.inertial
     if inert is None:
         return UrdfLink(link.name)
-    m = float(inert.mass or 0.0)
-    I = np.zeros((3, 3)) if inert.inertia is None else np.asarray(inert.inertia, dtype=float)
+    name = _q(link.name)
+    m = float(inert.mass or 0.0)  # yourdfpy made it a float (or raised, see _diagnose)
+    try:
+        I = np.zeros((3, 3)) if inert.inertia is None else np.asarray(inert.inertia, dtype=float)
+    except (TypeError, ValueError):
+        why = _not_a_number(raw("inertial/inertia"), INERTIA_ATTRS)
+        raise K.ConfigError("robot.urdf", f"{where}: link {name}: {why}") from None
     origin = np.eye(4) if inert.origin is None else np.asarray(inert.origin, dtype=float)
-    if m < 0 or not np.isfinite(m):
-        raise K.ConfigError("robot.urdf", f"{where}: link '{link.name}': mass {m} must be >= 0")
-    if not (np.all(np.isfinite(I)) and np.all(np.isfinite(origin))):
-        raise K.ConfigError("robot.urdf", f"{where}: link '{link.name}': inertial origin or inertia is not finite")
+    if not math.isfinite(m) or m < 0 or m > MAX_MASS:
+        raise K.ConfigError("robot.urdf", f"{where}: link {name}: mass {_g(m)} kg is out of range: it must be "
+                            f"finite, >= 0 and <= {_g(MAX_MASS)} kg")
+    if not np.all(np.isfinite(I)) or np.any(np.abs(I) > MAX_INERTIA):
+        worst = I.ravel()[int(np.argmax(np.where(np.isfinite(I), np.abs(I), np.inf).ravel()))]
+        raise K.ConfigError("robot.urdf", f"{where}: link {name}: inertia entry {_g(worst)} is out of range: "
+                            f"each must be finite with |I| <= {_g(MAX_INERTIA)} kg m²")
+    t = origin[:3, 3]
+    if not np.all(np.isfinite(origin)) or np.any(np.abs(t) > MAX_LENGTH):
+        xyz, rpy = raw("inertial/origin", "xyz", "0 0 0"), raw("inertial/origin", "rpy", "0 0 0")
+        raise K.ConfigError("robot.urdf", f"{where}: link {name}: inertial origin xyz=\"{xyz}\" rpy=\"{rpy}\" is "
+                            f"out of range: it must be finite with each |x| <= {_g(MAX_LENGTH)} m")
     if m > 0 or np.any(I):
         lam = np.linalg.eigvalsh(0.5 * (I + I.T))
         if lam[0] <= 0 or not np.allclose(I, I.T, rtol=1e-12, atol=0.0):
-            raise K.ConfigError("robot.urdf", f"{where}: link '{link.name}': inertia is not symmetric positive "
+            raise K.ConfigError("robot.urdf", f"{where}: link {name}: inertia is not symmetric positive "
                                 f"definite (eigenvalues {', '.join(f'{x:.3g}' for x in lam)})")
     return UrdfLink(link.name, m, tuple(origin.ravel()), tuple(I.ravel()))
+
+
+def _tree(joints, links, where, kids) -> str:
+    """The root of the kinematic tree, checked in linear time (``kids``: :func:`_children`):
+    a joint that closes a loop is named (with the loop), and several roots are counted with
+    the first few shown."""
+    parent_of = {j.child: j for j in joints}  # a link is the child of at most one joint (checked)
+    roots = [lk.name for lk in links if lk.name not in parent_of]
+    reached, stack = set(roots), list(roots)
+    while stack:
+        for j in kids.get(stack.pop(), ()):
+            reached.add(j.child)
+            stack.append(j.child)
+    if len(reached) < len(links):  # every unreached link hangs below a loop (in-degree <= 1)
+        order = {j.name: k for k, j in enumerate(joints)}
+        up, seen = next(lk.name for lk in links if lk.name not in reached), set()
+        while up not in seen:
+            seen.add(up)
+            up = parent_of[up].parent
+        loop, link = [], up
+        while True:
+            loop.append(parent_of[link])
+            link = loop[-1].parent
+            if link == up:
+                break
+        loop.sort(key=lambda j: order[j.name])
+        raise K.ConfigError("robot.urdf", f"{where}: joint {_q(loop[-1].name)} closes a loop "
+                            f"({len(loop):,} joints: {_few(j.name for j in loop)}); the links must form a tree")
+    if len(roots) != 1:
+        raise K.ConfigError("robot.urdf", f"{where}: {len(roots):,} links have no parent joint (roots): "
+                            f"{_few(roots)}; the links must form one tree")
+    return roots[0]
+
+
+def _children(joints) -> dict[str, list[UrdfJoint]]:
+    """Joints by parent link, in file order: one pass, so that walking the tree is linear."""
+    kids: dict[str, list[UrdfJoint]] = {}
+    for j in joints:
+        kids.setdefault(j.parent, []).append(j)
+    return kids
+
+
+@contextlib.contextmanager
+def _no_gc():
+    """Pause Python's cyclic garbage collector while a file becomes objects: the parse makes
+    no cycles, and on a 100,000-link file the collector's rescans of the growing heap took
+    about a quarter of the time."""
+    enabled = gc.isenabled()
+    gc.disable()
+    try:
+        yield
+    finally:
+        if enabled:
+            gc.enable()
 
 
 def _motion(joint_type: str, axis, q, xp=jnp):
@@ -216,30 +596,31 @@ class URDF(Robot):
         path = _resolve(K.string(table["urdf"], "robot.urdf"), source_dir)
         text, joints, links = load_description(path)
         link_names = [lk.name for lk in links]
+        kids = _children(joints)
+        root = _tree(joints, links, _shown(path.name), kids)
         parent_of = {j.child: j for j in joints}
-        roots = [n for n in link_names if n not in parent_of]
-        if len(roots) != 1:
-            raise K.ConfigError("robot.urdf", f"{path.name}: the links must form one tree; roots: {', '.join(roots)}")
-        if len(cls._subtree(joints, roots[0])) != len(joints):
-            raise K.ConfigError("robot.urdf", f"{path.name}: some joints are not connected to the root "
-                                f"'{roots[0]}' (a cycle)")
-        base = K.string(table.get("base_link", roots[0]), "robot.base_link", link_names)
-        tool = K.string(table["tool_link"], "robot.tool_link", link_names)
+        base = _choice(table.get("base_link", root), "robot.base_link", link_names, "links")
+        tool = _choice(table["tool_link"], "robot.tool_link", link_names, "links")
         up = tool
         while up != base:
             if up not in parent_of:
-                raise K.ConfigError("robot.tool_link", f"link '{tool}' is not reached from base_link '{base}' "
-                                    f"(its chain starts at the root '{up}')")
+                raise K.ConfigError("robot.tool_link", f"link {_q(tool)} is not reached from base_link {_q(base)} "
+                                    f"(its chain starts at the root {_q(up)})")
             up = parent_of[up].parent
-        sub = cls._subtree(joints, base)
+        sub = cls._subtree(joints, base, kids)
         for j in sub:
             if j.type not in SUPPORTED:
-                raise K.ConfigError("robot.urdf", f"{path.name}: joint '{j.name}' has type '{j.type}'; "
+                raise K.ConfigError("robot.urdf", f"{_shown(path.name)}: joint {_q(j.name)} has type {_q(j.type)}; "
                                     f"supported: {', '.join(SUPPORTED)}")
             if j.mimic:
-                raise K.ConfigError("robot.urdf", f"{path.name}: joint '{j.name}' mimics '{j.mimic}'; "
+                raise K.ConfigError("robot.urdf", f"{_shown(path.name)}: joint {_q(j.name)} mimics {_q(j.mimic)}; "
                                     "mimic joints are not supported (freeze or remove it)")
         names = tuple(j.name for j in sub if j.type in MOVABLE)
+        joints_t = table.get("joints")
+        if isinstance(joints_t, list) and len(names) > SHOWN_NAMES:  # before K.string lists every joint
+            for i, name in enumerate(joints_t):
+                if isinstance(name, str):
+                    _choice(name, f"robot.joints[{i}]", list(names), "movable joints")
         kw = dict(file=str(path), tool_link=tool, base_link=base, joints=joints, links=links,
                   digest=hashlib.sha256(text.encode()).hexdigest())
         return kw, names
@@ -273,17 +654,19 @@ class URDF(Robot):
 
     @classmethod
     def from_table(cls, table, source_dir=None):
-        robot = super().from_table(table, source_dir)
+        with _no_gc():
+            robot = super().from_table(table, source_dir)
         robot._check_mass()
         return robot
 
     @staticmethod
-    def _subtree(joints, base):
-        """Joints below ``base`` (depth first, file order among siblings)."""
+    def _subtree(joints, base, kids=None):
+        """Joints below ``base`` (depth first, file order among siblings; linear time;
+        ``kids``: :func:`_children` of ``joints``, if already made)."""
+        by_parent = _children(joints) if kids is None else kids
         out, stack = [], [base]
         while stack:
-            link = stack.pop()
-            kids = [j for j in joints if j.parent == link]
+            kids = by_parent.get(stack.pop(), ())
             out.extend(kids)
             stack.extend(j.child for j in reversed(kids))
         return out
@@ -326,17 +709,19 @@ class URDF(Robot):
             if j.name in active:
                 steps.append((seg, T, j.type, np.asarray(j.axis), active[j.name]))
                 place[j.child] = (len(steps) - 1, np.eye(4))
+            elif j.type == "fixed":
+                place[j.child] = (seg, T)
             else:
                 place[j.child] = (seg, T @ _constant_motion(j.type, j.axis, frozen.get(j.name, 0.0)))
         for k, st in enumerate(steps):
             if st[0] != k - 1:  # pragma: no cover - guaranteed by _check_joints
                 raise ValueError("active joints must lie on the chain from base_link to tool_link")
-        bodies = []
         by_name = {lk.name: lk for lk in self.links}
-        for k in range(len(steps)):
-            members = [(by_name[name], T) for name, (s, T) in place.items()
-                       if s == k and (by_name[name].mass > 0 or any(by_name[name].inertia))]
-            bodies.append(_lump(members))
+        members = [[] for _ in steps]  # each segment's links with mass or inertia, in one pass
+        for name, (s, T) in place.items():
+            if s >= 0 and (by_name[name].mass > 0 or any(by_name[name].inertia)):
+                members[s].append((by_name[name], T))
+        bodies = [_lump(m) for m in members]
         tool_seg, tool_T = place[self.tool_link]
         return dict(steps=[st[1:] for st in steps], tool=tool_T, bodies=bodies, place=place, tool_seg=tool_seg)
 
@@ -383,7 +768,7 @@ class URDF(Robot):
     def parse_point(self, point, path="expression.point"):
         if isinstance(point, dict) and "link" in point:
             K.check_keys(point, path, ("link",), ("link",))
-            return "link:" + K.string(point["link"], f"{path}.link", list(self._chain["place"]))
+            return "link:" + _choice(point["link"], f"{path}.link", list(self._chain["place"]), "links")
         return super().parse_point(point, path)
 
     def _named_point(self, q, name):
