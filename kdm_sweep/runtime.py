@@ -103,7 +103,16 @@ def configure(*, x64: bool = True, cpu_devices: int | str = "auto", xla_workarou
     forced = "xla_force_host_platform_device_count" in flags
     explicit_devices = cpu_devices != "auto"
     if cpu_devices == "auto":
-        cpu_devices = int(os.environ.get("KDM_SWEEP_CPU_DEVICES", _ncpu()))
+        env = os.environ.get("KDM_SWEEP_CPU_DEVICES", "").strip()
+        if env:
+            try:
+                cpu_devices = int(env)
+            except ValueError:
+                cpu_devices = 0
+            if cpu_devices < 1:
+                raise RuntimeConfigError(f"KDM_SWEEP_CPU_DEVICES: must be a positive integer, got {env!r}")
+        else:
+            cpu_devices = _ncpu()
     if isinstance(cpu_devices, bool) or not isinstance(cpu_devices, int) or cpu_devices < 1:
         raise RuntimeConfigError(f"kdm_sweep.configure: cpu_devices must be a positive integer or 'auto', "
                                  f"got {cpu_devices!r}")

@@ -98,8 +98,41 @@ def test_second_run_refused_while_locked(setup, capsys):
     out = d / "locked.h5"
     with RunLock(out):
         assert main(["run", str(sweep), "-o", str(out), "--quiet"]) == 2
-    assert "another kdm-sweep run" in capsys.readouterr().err
-    assert not out.exists()
+    assert f"another run, pid {os.getpid()}, holds {out}.lock" in capsys.readouterr().err
+    assert not out.exists() and not (d / "locked.h5.lock").exists()
+
+
+def test_second_run_names_the_live_run_not_its_partial_results(setup):
+    """Issue 24: while the first run is alive its chunk folder exists; a second run without
+    flags is told that run holds the lock (its pid), not to pass --resume."""
+    d, sweep, env, ref, _ = setup
+    out = d / "live.h5"
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys; from pathlib import Path; from kdm_sweep.engine.checkpoint import RunLock\n"
+         f"with RunLock(Path({str(out)!r})):\n    print('locked', flush=True); sys.stdin.read()"],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        (d / "live.h5.parts").mkdir()
+        r = subprocess.run(_cmd(sweep, out), env=env, capture_output=True, text=True, timeout=300)
+        assert r.returncode == 2
+        err = r.stderr.strip()
+        assert len(err.splitlines()) == 1 and "Traceback" not in err
+        assert f"another run, pid {holder.pid}, holds {out}.lock" in err and "interrupted" not in err
+        assert (d / "live.h5.lock").exists() and (d / "live.h5.parts").is_dir() and not out.exists()
+    finally:
+        holder.communicate("", timeout=60)
+    assert not (d / "live.h5.lock").exists()
+
+
+def test_lock_taken_over_from_a_killed_run(setup):
+    """A lock file left by a SIGKILLed run (no live holder) does not block the next one."""
+    d, sweep, env, ref, _ = setup
+    out = d / "stale.h5"
+    (d / "stale.h5.lock").write_text("999999")
+    with RunLock(out) as lock:
+        assert lock.path.read_text() == str(os.getpid())
+    assert not (d / "stale.h5.lock").exists()
 
 
 def test_ctrl_c_stops_cleanly_with_resume_hint(setup):

@@ -82,3 +82,57 @@ def test_write_is_atomic_on_failure(tmp_path, result_file):
     with pytest.raises(FloatingPointError):
         write_result(bad, out, {"kdm_sweep_version": "t"})
     assert list(tmp_path.iterdir()) == []
+
+
+def test_non_finite_is_refused_before_anything_touches_the_disk(tmp_path, result_file):
+    """The check runs before the file is built: not even a temporary appears, and the
+    message names the variable, the count and the first point."""
+    from kdm_sweep.io.store import NonFiniteError
+
+    _, res = result_file
+    v = res.variables["spectral_abscissa"]
+    data = v.data.copy()
+    first = tuple(i[0] for i in np.nonzero(~v.mask))
+    data[first] = np.inf
+    bad = kdm_sweep.Result(dict(res.coords), {**res.variables, "spectral_abscissa": type(v)(v.dims, data, v.attrs, v.mask)},
+                           dict(res.attrs))
+    with pytest.raises(NonFiniteError, match=r"spectral_abscissa: not finite at 1 of \d+ points .*first at theta1=-0.2"):
+        write_result(bad, tmp_path / "out.h5", {"kdm_sweep_version": "t"})
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_a_failed_write_leaves_the_old_file_and_no_temporary(tmp_path, result_file, monkeypatch):
+    """A full disk while the result is written (here: at its fsync) raises the OSError with
+    the temporary's path; the temporary is gone and a previous result is untouched, so
+    h5py never opens a file that failed to write."""
+    import errno
+    import os
+
+    path, res = result_file
+    out = tmp_path / "out.h5"
+    out.write_bytes(path.read_bytes())
+    before = out.read_bytes()
+    real = os.fsync
+
+    def fsync(fd):
+        raise OSError(errno.ENOSPC, "No space left on device")
+    monkeypatch.setattr(os, "fsync", fsync)
+    with pytest.raises(OSError, match="No space left on device") as e:
+        write_result(res, out, {"kdm_sweep_version": "t"})
+    assert e.value.errno == errno.ENOSPC and e.value.filename == str(out)
+    monkeypatch.setattr(os, "fsync", real)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out.h5"] and out.read_bytes() == before
+
+
+def test_hdf5_signature_is_found_where_hdf5_puts_it(tmp_path):
+    from kdm_sweep.io.store import is_hdf5_file
+
+    for ub in (0, 512, 4096):
+        p = tmp_path / f"u{ub}.bin"
+        kw = {"userblock_size": ub} if ub else {}
+        with h5py.File(p, "w", **kw) as f:
+            f["x"] = np.arange(2)
+        assert is_hdf5_file(p) and h5py.is_hdf5(p)
+    text = tmp_path / "t.pdf"
+    text.write_bytes(b"%PDF-1.4\n" + b"\x89HDF" * 10)
+    assert not is_hdf5_file(text) and not is_hdf5_file(tmp_path / "missing") and not is_hdf5_file(tmp_path)

@@ -312,3 +312,79 @@ def estimate_result_bytes(cfg: SweepConfig) -> int:
     """Bytes of the stored variables (uncompressed), from the stages' declarations alone."""
     plan = Plan(cfg, align=1)
     return int(sum(math.prod(plan.variable_shape(s)) * sum(v.itemsize for v in s.variables) for s in plan.stages))
+
+
+def estimate_disk_bytes(cfg: SweepConfig, extras: int = 0) -> dict:
+    """What a run of ``cfg`` puts on the output's file system at its peak (the moment the
+    result file is written beside the finished chunk files), from the stages'
+    declarations alone (no grid is built, nothing is traced or computed):
+
+    - ``chunks``: the chunk files of ``OUT.h5.parts/``, exactly as :mod:`.checkpoint`
+      writes them (``np.savez``, uncompressed): every output of every stage over its
+      whole grid (the kinematics outputs J, M, the contact offsets; the exact test's
+      breakpoints, which the result does not keep), each file rounded up to whole
+      4 KiB blocks;
+    - ``final``: the result file: the variables gzip-compressed (by a typical factor:
+      ``f8`` 0.45, one-byte flags 0.05; measured on the shipped sweeps: 0.005-0.9 for f8,
+      the spectral abscissa, which dominates, 0.07-0.67; under 0.05 for flags), the
+      coordinates raw, 3.9 kB of HDF5 metadata per dataset (measured), the sweep text;
+      plus ``extras``, the atlas extras' bytes (the caller's estimate: the apps layer
+      computes them);
+    - ``total``: their sum, the free space a run needs; ``chunk_files``: how many.
+
+    Within 1.3x of the measured sizes on the shipped sweeps (tests/test_disk_faults.py).
+    """
+    block = 4096  # file-system allocation unit: a chunk file takes whole blocks
+    npz_member, npz_file = 330, 22  # zip64 local + central headers and the .npy header per array; end record
+    h5_dataset, h5_file = 3900, 2048  # per dataset: object header, attributes, chunk index, scale references
+    squeeze = {1: 0.05, 8: 0.45}  # gzip level 4 on a stored variable, by item size (others: 1.0)
+    plan = Plan(cfg, align=1)
+    ndev = max(1, int(jax.local_device_count()))
+
+    def out_shapes(stage):
+        """(per-point shape, item size) of each output a chunk file of ``stage`` holds."""
+        if stage.name == "kinematics":
+            n, c = cfg.n, len(plan.contacts)
+            return [((6, n), 8), ((n, n), 8), ((c, 3), 8), ((), 8), ((), 1)]
+        if stage.skipped is not None and stage.prior is not None:  # its outputs where not computed
+            prior = []
+            for name in stage.prior:
+                prior += [np.zeros((1,) + s, "f8" if k == 8 else "b1") for s, k in shapes[name]]
+            return [(np.shape(a)[1:], np.asarray(a).itemsize) for a in stage.skipped(tuple(prior))]
+        outs = {v.output: ((), v.itemsize) for v in stage.variables}
+        if stage.name == "passivity" and cfg.exact_passivity:  # + the refined index and its omega
+            outs.update({3: ((), 8), 4: ((), 8)})
+        return [outs.get(i, ((), 8)) for i in range(max(outs, default=-1) + 1)]
+
+    shapes, chunks, files = {}, 0, 1  # the manifest
+    for stage in plan.stages:
+        shapes[stage.name] = outs = out_shapes(stage)
+        total = math.prod(plan.sizes(stage))
+        chunk = max(1, min(cfg.chunk_size * stage.chunk_factor, total))
+        chunk = -(-chunk // ndev) * ndev
+        n_full, last = divmod(total, chunk)
+        per_point = sum(math.prod(s) * k for s, k in outs)
+
+        def file_bytes(m):
+            raw = m * per_point + len(outs) * npz_member + npz_file
+            return -(-raw // block) * block
+
+        chunks += n_full * file_bytes(chunk) + (file_bytes(last) if last else 0)
+        files += n_full + (1 if last else 0)
+    chunks += block
+
+    final = h5_file + len(cfg.text.encode())
+    n_sets = 0
+    for stage in plan.stages:
+        points = math.prod(plan.variable_shape(stage))
+        for v in stage.variables:
+            final += int(points * v.itemsize * squeeze.get(v.itemsize, 1.0))
+            n_sets += 1
+    coords = [len(v) * 8 for _, v in cfg.joint_axes] + [len(v) * 8 for _, v in cfg.gains]
+    coords.append(sum(len(s) + 16 for s in cfg.selections))
+    if cfg.has_closed_loop:
+        coords += [len(plan.contacts) * 8, len(plan.K) * 8]
+    if cfg.has_passivity:
+        coords.append(len(plan.omega) * 8)
+    final += sum(coords) + (n_sets + len(coords)) * h5_dataset + int(extras)
+    return {"final": int(final), "chunks": int(chunks), "chunk_files": int(files), "total": int(final + chunks)}

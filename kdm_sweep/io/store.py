@@ -2,8 +2,9 @@
 ``xarray.open_dataset(path, engine="h5netcdf")``.
 
 Undefined values (Assumption 1 fails) are written as the CF ``_FillValue``, never
-as NaN. The file is written under a temporary name and renamed into place only
-when complete, so the output name never holds a half-written file.
+as NaN. The file is built in memory, written under a temporary name in the same
+folder, fsynced and renamed into place only when complete, so the output name never
+holds a half-written file and HDF5 never sees a failed write.
 """
 
 from __future__ import annotations
@@ -31,47 +32,135 @@ def _fill_for(dtype):
     return np.float64(FILL_FLOAT) if np.issubdtype(dtype, np.floating) else FILL_INT8
 
 
-def write_result(result: Result, path, provenance: dict) -> Path:
-    """Write ``result`` atomically to ``path`` (``path.tmp`` then rename)."""
+class NonFiniteError(FloatingPointError):
+    """A stored variable is NaN or infinite at a point where it is defined: nothing is
+    written (:func:`check_finite`)."""
+
+
+HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
+
+
+def is_hdf5_file(path) -> bool:
+    """Whether ``path`` is an HDF5 file: its signature at offset 0, 512, 1024, 2048, …
+    (a user block shifts it; HDF5 spec, "Format Signature"). False for what cannot be read."""
+    try:
+        with open(path, "rb") as fh:
+            size = os.fstat(fh.fileno()).st_size
+            off = 0
+            while off + len(HDF5_SIGNATURE) <= size:
+                fh.seek(off)
+                if fh.read(len(HDF5_SIGNATURE)) == HDF5_SIGNATURE:
+                    return True
+                off = 512 if off == 0 else 2 * off
+    except OSError:
+        return False
+    return False
+
+
+def check_finite(result: Result):
+    """Raise :class:`NonFiniteError` (one line: the variable, how many points, the first
+    point's coordinates) if a floating variable is not finite where it is defined."""
+    for name, var in result.variables.items():
+        data = np.asarray(var.data)
+        if not np.issubdtype(data.dtype, np.floating):
+            continue
+        bad = ~np.isfinite(data)
+        if var.mask is not None:
+            bad &= ~np.asarray(var.mask, bool)
+        if not bad.any():
+            continue
+        first = np.unravel_index(int(np.flatnonzero(bad)[0]), data.shape)
+        where = []
+        for dim, i in zip(var.dims, first):
+            values = result.coords.get(dim, (None,))[0]
+            where.append(f"{dim}={values[i]:.6g}" if values is not None and values.dtype != object
+                         else f"{dim}={values[i] if values is not None else i}")
+        raise NonFiniteError(f"{name}: not finite at {int(bad.sum())} of {bad.size} points where it is defined "
+                             f"(first at {', '.join(where)})")
+
+
+def result_image(result: Result, provenance: dict) -> bytes:
+    """The bytes of the result file, built in memory (HDF5's ``core`` driver, no backing
+    store): HDF5 itself never writes to the disk, so a disk fault while the file is being
+    written is a plain :class:`OSError` of Python's own I/O, never an HDF5 error."""
+    check_finite(result)
+    f = h5py.File(f"kdm_sweep-result-{os.getpid()}.h5", "w", driver="core", backing_store=False,
+                  track_order=True)
+    try:
+        for k, v in {**result.attrs, **provenance}.items():
+            f.attrs[k] = v
+        f.attrs["schema_version"] = SCHEMA_VERSION
+        f.attrs["created"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
+        scales = {}
+        for name, (values, attrs) in result.coords.items():
+            if values.dtype == object:
+                d = f.create_dataset(name, data=np.array(values, dtype=STR), dtype=STR)
+            else:
+                d = f.create_dataset(name, data=values)
+            for k, v in attrs.items():
+                d.attrs[k] = v
+            d.make_scale(name)
+            scales[name] = d
+        for name, var in result.variables.items():
+            data = np.asarray(var.data)
+            kw = {}
+            if var.mask is not None:
+                fill = _fill_for(data.dtype)
+                data = np.where(var.mask, fill, data).astype(data.dtype)
+                kw["fillvalue"] = fill
+            d = f.create_dataset(name, data=data, compression="gzip", compression_opts=4, **kw)
+            if var.mask is not None:
+                d.attrs["_FillValue"] = np.array(kw["fillvalue"], dtype=data.dtype)
+            for k, v in var.attrs.items():
+                d.attrs[k] = v
+            for i, dim in enumerate(var.dims):
+                d.dims[i].attach_scale(scales[dim])
+        f.flush()
+        return f.id.get_file_image()
+    finally:
+        f.close()
+
+
+def write_bytes_atomic(path, data) -> Path:
+    """``data`` to ``path``: written to ``path.tmpPID`` in the same folder, flushed,
+    fsynced and closed, then renamed over ``path``. On any failure (``ENOSPC``, an
+    interrupt) the temporary is removed and the error raised; ``path`` is untouched."""
     path = Path(path)
     tmp = path.with_name(path.name + f".tmp{os.getpid()}")
     try:
-        with h5py.File(tmp, "w", track_order=True) as f:
-            for k, v in {**result.attrs, **provenance}.items():
-                f.attrs[k] = v
-            f.attrs["schema_version"] = SCHEMA_VERSION
-            f.attrs["created"] = _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds")
-            scales = {}
-            for name, (values, attrs) in result.coords.items():
-                if values.dtype == object:
-                    d = f.create_dataset(name, data=np.array(values, dtype=STR), dtype=STR)
-                else:
-                    d = f.create_dataset(name, data=values)
-                for k, v in attrs.items():
-                    d.attrs[k] = v
-                d.make_scale(name)
-                scales[name] = d
-            for name, var in result.variables.items():
-                data = np.asarray(var.data)
-                if np.issubdtype(data.dtype, np.floating) and not np.all(np.isfinite(data[~var.mask] if var.mask is not None else data)):
-                    raise FloatingPointError(f"{name}: non-finite value at a defined point")
-                kw = {}
-                if var.mask is not None:
-                    fill = _fill_for(data.dtype)
-                    data = np.where(var.mask, fill, data).astype(data.dtype)
-                    kw["fillvalue"] = fill
-                d = f.create_dataset(name, data=data, compression="gzip", compression_opts=4, **kw)
-                if var.mask is not None:
-                    d.attrs["_FillValue"] = np.array(kw["fillvalue"], dtype=data.dtype)
-                for k, v in var.attrs.items():
-                    d.attrs[k] = v
-                for i, dim in enumerate(var.dims):
-                    d.dims[i].attach_scale(scales[dim])
+        with open(tmp, "wb") as fh:
+            view = memoryview(data)
+            for s in range(0, len(view), 1 << 24):
+                fh.write(view[s:s + (1 << 24)])
+            fh.flush()
+            os.fsync(fh.fileno())
         os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+    except BaseException as e:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        if isinstance(e, OSError) and e.filename is None and e.errno:  # a write(): name the file
+            raise OSError(e.errno, e.strerror or os.strerror(e.errno), str(path)) from e
+        raise
+    try:  # the rename itself, durably (best effort: not every file system allows it)
+        fd = os.open(path.parent, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+    except OSError:
+        pass
     return path
+
+
+def write_result(result: Result, path, provenance: dict) -> Path:
+    """Write ``result`` atomically to ``path``: the file is built in memory
+    (:func:`result_image`), written under ``path.tmpPID`` and renamed
+    (:func:`write_bytes_atomic`). A variable that is not finite where it is defined
+    raises :class:`NonFiniteError` before anything is written; a disk fault raises the
+    :class:`OSError` with the temporary removed."""
+    return write_bytes_atomic(path, result_image(result, provenance))
 
 
 def open_result(path) -> h5py.File:
