@@ -102,6 +102,9 @@ def _parser():
     r.add_argument("--max-bytes", default=None, metavar="BYTES",
                    help="refuse a result larger than this many bytes (default 4e9, or $KDM_SWEEP_MAX_BYTES)")
     r.add_argument("--quiet", action="store_true", help="no progress bar")
+    r.add_argument("--dry-run", action="store_true",
+                   help="every check of a run (the sweep file, the robot, -o, the size, the disk, the lock), then "
+                   "stop: print the estimate, compute and write nothing")
     i = sub.add_parser("info", help="describe a result file")
     i.add_argument("result")
     a = sub.add_parser("atlas", help="render the PDF stability atlas of a result file")
@@ -317,6 +320,12 @@ def cmd_run(args):
         if parts.exists() and not (args.resume or args.force):
             raise InputError(f"{parts}: an interrupted run left partial results; pass --resume to continue "
                              "it or --force to start over")
+        if args.dry_run:
+            est = disk_estimate(cfg)
+            print(f"{args.sweep}: valid; -o {out} would take about {_fmt_bytes(est['total'])} on disk "
+                  f"(result ~{_fmt_bytes(est['final'])}, chunk files ~{_fmt_bytes(est['chunks'])}); "
+                  "nothing computed (--dry-run)")
+            return EXIT_OK
         return _run_with_executor(args, cfg, out, parts)
     finally:
         lock.__exit__(None, None, None)
