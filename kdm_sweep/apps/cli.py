@@ -1,6 +1,6 @@
 """``kdm-sweep``: thin command line over the library (SPEC §9).
 
-Exit codes: 0 success, 1 a computation or validation failed (or a disk fault mid-run), 2 bad input, 130 interrupted.
+Exit codes: 0 success, 1 a computation or validation failed or the disk failed in the
 middle of a run (the finished chunks are kept), 2 bad input (including an output path
 that cannot be written, found before any work), 130 interrupted (Ctrl-C).
 """
