@@ -414,6 +414,9 @@ def _summary(res):
         c = v["stability_class"].data
         parts.append(", ".join(f"{int(np.sum(c == k))} {name}" for k, name in
                                ((0, "stable"), (1, "marginal"), (2, "unstable"), (-1, "undefined"))))
+    faults = {k: int(np.sum(x.data)) for k, x in v.items() if k.startswith("nonfinite_")}
+    if faults:
+        parts.append("not finite (masked): " + ", ".join(f"{n} points in {k}" for k, n in faults.items()))
     return "; ".join(parts)
 
 

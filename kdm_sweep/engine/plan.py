@@ -18,7 +18,7 @@ import jax
 import numpy as np
 
 from ..io.config import SweepConfig, parse_sweep, selection_matrix
-from ..io.result import Result, Variable
+from ..io.result import BOOL_ATTRS, Result, Variable
 from . import programs
 from . import stages as st
 from .batching import GridKernel, chunk_bounds, eval_grid
@@ -263,23 +263,41 @@ def _undefined(plan: Plan, stage: st.Stage, defined) -> np.ndarray:
     return np.broadcast_to(und.reshape(shape), sizes).reshape(plan.variable_shape(stage))
 
 
+NONFINITE_PREFIX = "nonfinite_"
+
+
 def build_result(plan: Plan, out: dict, timings: dict) -> Result:
     """The :class:`Result` from each stage's outputs (``out[stage name]``) and its
-    variable declarations."""
+    variable declarations. A float output that is not finite at a defined point (a
+    floating-point fault inside a kernel, e.g. inputs at the edge of float64) is masked
+    there, and ``nonfinite_<stage>`` (int8 flag, the stage's dims; only where it happens)
+    stores where: a per-point status, never an exception."""
     cfg, robot = plan.cfg, plan.cfg.robot
     defined = out["conditions"][0]
     variables = {}
     for stage in plan.stages:
         dims, shape = plan.variable_dims(stage), plan.variable_shape(stage)
         undefined = _undefined(plan, stage, defined) if stage.defined_only else None
-        for spec in stage.variables:
-            data = np.asarray(out[stage.name][spec.output]).reshape(shape).astype(spec.dtype)
+        fault = None  # points where a masked float output is not finite though defined
+        datas = [np.asarray(out[stage.name][spec.output]).reshape(shape).astype(spec.dtype)
+                 for spec in stage.variables]
+        for spec, data in zip(stage.variables, datas):
+            if spec.masked and np.issubdtype(data.dtype, np.floating):
+                bad = ~np.isfinite(data) if undefined is None else (~np.isfinite(data) & ~undefined)
+                if bad.any():
+                    fault = bad if fault is None else (fault | bad)
+        for spec, data in zip(stage.variables, datas):
             mask = None
             if undefined is not None and spec.masked:
                 mask = undefined
+            if fault is not None and spec.masked:  # every output of the stage there: verdicts too
+                mask = fault if mask is None else (mask | fault)
             if undefined is not None and spec.undefined_code is not None:
                 data = np.where(undefined, spec.undefined_code, data).astype(spec.dtype)
             variables[spec.name] = Variable(dims, data, dict(spec.attrs), mask)
+        if fault is not None:
+            variables[NONFINITE_PREFIX + stage.name] = Variable(dims, fault.astype("i1"), dict(
+                BOOL_ATTRS, long_name=f"1: an output of stage {stage.name} was not finite here (masked)"), None)
 
     coords: dict[str, tuple[np.ndarray, dict]] = {}
     for (j, v), t in zip(cfg.joint_axes, robot.active_types):

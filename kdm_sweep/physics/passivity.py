@@ -37,11 +37,12 @@ def hermitian_part(Y):
 
 
 def normalized_min_eig(H):
-    """``ν = λ_min(H) / max|λ(H)|`` (0 where ``H = 0``)."""
+    """``ν = λ_min(H) / max|λ(H)|`` (0 where ``H = 0``; NaN where ``H`` is not finite, never
+    a passive-looking 0)."""
     lam = jnp.linalg.eigvalsh(H)
     scale = jnp.max(jnp.abs(lam), axis=-1)
     safe = jnp.where(scale > 0, scale, 1.0)
-    return jnp.where(scale > 0, lam[..., 0] / safe, 0.0)
+    return jnp.where(scale > 0, lam[..., 0] / safe, jnp.where(scale == 0, 0.0, jnp.nan))
 
 
 def nu_curve(Y_of_s, omega):
